@@ -1,0 +1,133 @@
+import * as THREE from 'three';
+import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
+import { RoomEnvironment } from 'three/examples/jsm/environments/RoomEnvironment.js';
+import { loadTemplate, type FaceTemplate, type TemplateLoadOptions } from './template';
+import { SeamAwareNormals } from './normals';
+
+/**
+ * A three.js view of the template head. It knows nothing about audio or models: callers hand it
+ * whole vertex frames (`setVertices`) and it uploads positions and recomputed normals.
+ */
+export class FaceRenderer {
+  readonly renderer: THREE.WebGLRenderer;
+  readonly scene = new THREE.Scene();
+  readonly camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
+  private controls: OrbitControls;
+  private template?: FaceTemplate;
+  private normals?: SeamAwareNormals;
+  private resizeObserver: ResizeObserver;
+  private running = false;
+  /** Called once per displayed frame, before rendering; it may call setVertices. */
+  onBeforeRender?: (nowMs: number) => void;
+
+  constructor(private readonly canvas: HTMLCanvasElement) {
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+    this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
+    this.renderer.outputColorSpace = THREE.SRGBColorSpace;
+    this.scene.background = new THREE.Color(0x1d2127);
+    const pmrem = new THREE.PMREMGenerator(this.renderer);
+    this.scene.environment = pmrem.fromScene(new RoomEnvironment(), 0.04).texture;
+    this.scene.environmentIntensity = 0.6;
+    pmrem.dispose();
+    this.addLights();
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.enableDamping = true;
+    this.resizeObserver = new ResizeObserver(() => this.resize());
+    this.resizeObserver.observe(canvas);
+    this.resize();
+  }
+
+  private addLights(): void {
+    // Soft three-point lighting: warm key, cool fill, a rim light to separate the head.
+    this.scene.add(new THREE.HemisphereLight(0xf4f1ee, 0x3a3430, 0.6));
+    const key = new THREE.DirectionalLight(0xfff1e0, 2.2);
+    key.position.set(0.6, 0.8, 1.0);
+    const fill = new THREE.DirectionalLight(0xdde8ff, 0.7);
+    fill.position.set(-1.0, 0.2, 0.6);
+    const rim = new THREE.DirectionalLight(0xffffff, 1.2);
+    rim.position.set(0.0, 0.6, -1.0);
+    this.camera.add(key, fill); // key and fill follow the camera so the face stays lit when orbiting
+    this.scene.add(this.camera, rim);
+  }
+
+  async load(data: ArrayBuffer, url: string, opts: Omit<TemplateLoadOptions, 'renderer'>): Promise<FaceTemplate> {
+    if (this.template) this.scene.remove(this.template.scene);
+    const template = await loadTemplate(data, url, { ...opts, renderer: this.renderer });
+    this.template = template;
+    const geometry = template.driven.geometry;
+    this.normals = new SeamAwareNormals(template.restPositions, geometry.index!.array);
+    this.scene.add(template.scene);
+    this.setVertices(template.restPositions);
+    this.frame(template);
+    return template;
+  }
+
+  /** Points the camera at the face from the front, at a distance that fits the head. */
+  private frame(template: FaceTemplate): void {
+    template.scene.updateMatrixWorld(true);
+    const box = new THREE.Box3().setFromObject(template.driven);
+    const center = box.getCenter(new THREE.Vector3());
+    const size = box.getSize(new THREE.Vector3());
+    const radius = Math.max(size.x, size.y, size.z) * 0.5;
+    const dist = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 0.95;
+    this.camera.near = dist / 100;
+    this.camera.far = dist * 100;
+    this.camera.position.set(center.x + dist * 0.18, center.y + dist * 0.06, center.z + dist);
+    this.camera.updateProjectionMatrix();
+    this.controls.target.copy(center);
+    this.controls.update();
+  }
+
+  /** Uploads one vertex frame (vertexCount*3 floats, the driven mesh's local space). */
+  setVertices(vertices: ArrayLike<number>): void {
+    const t = this.template;
+    if (!t || !this.normals) return;
+    const geometry = t.driven.geometry;
+    const pos = geometry.getAttribute('position') as THREE.BufferAttribute;
+    const nrm = geometry.getAttribute('normal') as THREE.BufferAttribute;
+    (pos.array as Float32Array).set(vertices);
+    this.normals.compute(vertices, nrm.array as Float32Array);
+    pos.needsUpdate = true;
+    nrm.needsUpdate = true;
+  }
+
+  get vertexCount(): number {
+    return this.template?.vertexCount ?? 0;
+  }
+
+  /** The driven mesh's current positions (a copy). */
+  currentVertices(): Float32Array {
+    const pos = this.template?.driven.geometry.getAttribute('position');
+    return pos ? new Float32Array(pos.array as Float32Array) : new Float32Array();
+  }
+
+  start(): void {
+    if (this.running) return;
+    this.running = true;
+    this.renderer.setAnimationLoop((now) => {
+      this.onBeforeRender?.(now);
+      this.controls.update();
+      this.renderer.render(this.scene, this.camera);
+    });
+  }
+
+  stop(): void {
+    this.running = false;
+    this.renderer.setAnimationLoop(null);
+  }
+
+  private resize(): void {
+    const w = this.canvas.clientWidth || 1, h = this.canvas.clientHeight || 1;
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+  }
+
+  dispose(): void {
+    this.stop();
+    this.resizeObserver.disconnect();
+    this.controls.dispose();
+    this.renderer.dispose();
+  }
+}

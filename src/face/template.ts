@@ -1,0 +1,81 @@
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
+import { KTX2Loader } from 'three/examples/jsm/loaders/KTX2Loader.js';
+import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
+import { FacePolicyError } from '../errors';
+
+/** The loaded template: the whole scene (eyes, teeth, ...) plus the one mesh the model drives. */
+export interface FaceTemplate {
+  scene: THREE.Group;
+  /** The mesh whose vertices the model predicts. Its positions are plain Float32 from now on. */
+  driven: THREE.Mesh;
+  /** Rest positions of the driven mesh, in its local space (the model's vertex space). */
+  restPositions: Float32Array;
+  vertexCount: number;
+}
+
+export interface TemplateLoadOptions {
+  /** Name of the mesh (or its node) the model drives. */
+  drivenMesh: string;
+  /** Directory that holds basis_transcoder.{js,wasm}, for KTX2 textures. */
+  transcoderPath?: string;
+  renderer?: THREE.WebGLRenderer;
+}
+
+/**
+ * Loads a glTF head. Works for uncompressed files as well as meshopt/KTX2-compressed ones, so the
+ * template stays swappable. Any quantized positions are expanded to Float32 and morph targets are
+ * dropped: the model supplies whole vertex frames, and leftover influences would add on top.
+ */
+export async function loadTemplate(data: ArrayBuffer, url: string, opts: TemplateLoadOptions): Promise<FaceTemplate> {
+  const loader = new GLTFLoader();
+  loader.setMeshoptDecoder(MeshoptDecoder);
+  let ktx2: KTX2Loader | undefined;
+  if (opts.renderer) {
+    ktx2 = new KTX2Loader().setTranscoderPath(opts.transcoderPath ?? '/vendor/basis/').detectSupport(opts.renderer);
+    loader.setKTX2Loader(ktx2);
+  }
+  let gltf;
+  try {
+    const base = url.slice(0, url.lastIndexOf('/') + 1);
+    gltf = await loader.parseAsync(data, base);
+  } catch (e) {
+    throw new FacePolicyError('template-invalid', `The template ${url} is not a readable glTF file: ${(e as Error).message}`);
+  } finally {
+    ktx2?.dispose();
+  }
+  const scene = gltf.scene;
+  let driven: THREE.Mesh | undefined;
+  const names: string[] = [];
+  scene.traverse((o) => {
+    if (!(o as THREE.Mesh).isMesh) return;
+    names.push(o.name || o.parent?.name || '(unnamed)');
+    if (!driven && (o.name === opts.drivenMesh || o.parent?.name === opts.drivenMesh)) driven = o as THREE.Mesh;
+  });
+  if (!driven) {
+    throw new FacePolicyError('template-invalid',
+      `The template ${url} has no mesh named "${opts.drivenMesh}" (meshes: ${names.join(', ')}). ` +
+      'Re-export the template or fix the manifest\'s template mesh name.');
+  }
+  const geometry = driven.geometry as THREE.BufferGeometry;
+  const src = geometry.getAttribute('position');
+  const vertexCount = src.count;
+  const rest = new Float32Array(vertexCount * 3);
+  // getX/Y/Z de-normalize quantized attributes for us.
+  for (let i = 0; i < vertexCount; i++) {
+    rest[i * 3] = src.getX(i); rest[i * 3 + 1] = src.getY(i); rest[i * 3 + 2] = src.getZ(i);
+  }
+  const position = new THREE.BufferAttribute(rest.slice(), 3);
+  position.setUsage(THREE.DynamicDrawUsage);
+  geometry.setAttribute('position', position);
+  const normal = new THREE.BufferAttribute(new Float32Array(vertexCount * 3), 3);
+  normal.setUsage(THREE.DynamicDrawUsage);
+  geometry.setAttribute('normal', normal);
+  geometry.morphAttributes = {};
+  driven.morphTargetInfluences = undefined;
+  driven.morphTargetDictionary = undefined;
+  if (!geometry.index) geometry.setIndex([...Array(vertexCount).keys()]);
+  // The driven mesh deforms beyond its rest bounds; culling on stale bounds would blink it out.
+  driven.frustumCulled = false;
+  return { scene, driven, restPositions: rest, vertexCount };
+}

@@ -1,0 +1,251 @@
+/**
+ * The demo page: wires the model loader, the inference worker, audio sources and the face view
+ * to the controls. Everything model-specific comes from models/<name>/manifest.json.
+ */
+import { decodeAudioFile } from './audio/decode';
+import { FacePolicyError, toFacePolicyError } from './errors';
+import { FaceRenderer } from './face/FaceRenderer';
+import { MouthMeter } from './face/mouth';
+import { InferenceClient } from './inference/client';
+import { loadGoldenStream } from './model/golden';
+import { loadModel, type LoadedModel } from './model/loader';
+import { supportedSteps } from './model/manifest';
+import { FileSession } from './stream/file-session';
+import { MicSession } from './stream/mic-session';
+import { LivePlot } from './ui/plot';
+import { TestHook } from './ui/test-hook';
+import type { BackendInfo, BackendPreference } from '../workers/protocol';
+
+const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
+const ui = {
+  canvas: $<HTMLCanvasElement>('face'),
+  overlay: $('load-overlay'),
+  loadLabel: $('load-label'),
+  progress: $<HTMLProgressElement>('load-progress'),
+  badge: $('backend'),
+  modelName: $('model-name'),
+  message: $('message'),
+  mic: $<HTMLButtonElement>('mic'),
+  stop: $<HTMLButtonElement>('stop'),
+  drop: $('drop'),
+  file: $<HTMLInputElement>('file'),
+  steps: $<HTMLInputElement>('steps'),
+  stepsValue: $('steps-value'),
+  latency: $('latency'),
+  rtf: $('rtf'),
+  source: $('source'),
+  plot: $<HTMLCanvasElement>('plot'),
+};
+
+const params = new URLSearchParams(location.search);
+const modelName = params.get('model') ?? 'default';
+const backendPref = (['auto', 'webgpu', 'wasm'].includes(params.get('backend') ?? '') ? params.get('backend') : 'auto') as BackendPreference;
+const threads = Number(params.get('threads') ?? 0) || 0;
+
+const hook = new TestHook();
+(window as unknown as { __facepolicy: TestHook }).__facepolicy = hook;
+
+const renderer = new FaceRenderer(ui.canvas);
+const plot = new LivePlot(ui.plot, 240, ' mm');
+let model: LoadedModel | undefined;
+let client: InferenceClient | undefined;
+let rest: Float32Array | undefined;
+let meter: MouthMeter | undefined;
+let session: FileSession | MicSession | undefined;
+
+function showMessage(kind: 'error' | 'info', text: string, code = ''): void {
+  ui.message.hidden = false;
+  ui.message.dataset.kind = kind;
+  ui.message.dataset.code = code;
+  ui.message.textContent = text;
+}
+
+function clearMessage(): void {
+  ui.message.hidden = true;
+  ui.message.textContent = '';
+  ui.message.dataset.code = '';
+}
+
+function showError(e: unknown, fallback: Parameters<typeof toFacePolicyError>[1], context: string): void {
+  const err = toFacePolicyError(e, fallback, context);
+  console.error(err);
+  hook.error = { code: err.code, message: err.message };
+  showMessage('error', err.message, err.code);
+}
+
+function showBackend(info: BackendInfo): void {
+  hook.backend = info;
+  ui.badge.dataset.backend = info.backend;
+  ui.badge.textContent = info.backend === 'webgpu'
+    ? 'WebGPU'
+    : `WASM · ${info.threads} thread${info.threads === 1 ? '' : 's'}${crossOriginIsolated ? '' : ' (not isolated)'}`;
+  ui.badge.title = [info.adapter, info.fallbackReason && `WebGPU not used: ${info.fallbackReason}`].filter(Boolean).join('\n') || 'Inference backend';
+}
+
+async function boot(): Promise<void> {
+  if (!/^[\w.-]+$/.test(modelName)) throw new FacePolicyError('model-load-failed', `"${modelName}" is not a model folder name`);
+  renderer.start();
+  const base = `${import.meta.env.BASE_URL}models/${modelName}/`;
+  ui.loadLabel.textContent = `Loading model "${modelName}"…`;
+  model = await loadModel(base, (p) => {
+    ui.progress.max = Math.max(1, p.total);
+    ui.progress.value = p.loaded;
+    ui.loadLabel.textContent = `Loading model "${modelName}": ${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB`;
+  });
+  const m = model.manifest;
+  ui.modelName.textContent = `${m.name}${m.trained ? '' : ' (untrained)'} · ${m.fps} fps · ${m.sample_rate / 1000} kHz`;
+  const template = await renderer.load(model.template, base + m.template.file, { drivenMesh: m.template.mesh });
+  if (template.vertexCount !== m.vertex_count) {
+    throw new FacePolicyError('template-invalid', `${m.template.file} has ${template.vertexCount} vertices in "${m.template.mesh}", the manifest expects ${m.vertex_count}. Re-export the model.`);
+  }
+  rest = template.restPositions;
+  meter = new MouthMeter(rest, m.regions.lip);
+  ui.loadLabel.textContent = 'Starting inference…';
+  ui.progress.removeAttribute('value');
+  client = await InferenceClient.create(model, rest, { backend: backendPref, threads });
+  client.events = {
+    frames: (e) => {
+      if (session?.streamId !== e.stream) return;
+      session.onFrames(e);
+      hook.framesReceived = e.first + e.vertices.length / rest!.length;
+      hook.steps.push({ ms: e.stepMs, rtf: e.realTimeFactor });
+      ui.latency.textContent = `${e.stepMs.toFixed(0)} ms`;
+      ui.rtf.textContent = e.realTimeFactor.toFixed(2);
+    },
+    done: (e) => {
+      if (session instanceof FileSession && session.streamId === e.stream) session.onDone();
+      if (e.clampedActions > 0) console.warn(`${e.clampedActions} actions were outside the inverse's domain`);
+    },
+    backend: (info) => {
+      showBackend(info);
+      showMessage('info', `WebGPU stopped working (${info.fallbackReason}); continuing on WASM.`, 'webgpu-lost');
+    },
+    error: (e) => {
+      showError(e, 'inference-failed', 'Inference failed');
+      if (session?.streamId === e.stream) void stopSession();
+    },
+  };
+  showBackend(client.info!);
+  const steps = supportedSteps(m);
+  ui.steps.min = String(steps[0]);
+  ui.steps.max = String(steps[steps.length - 1]);
+  ui.steps.value = String(m.scheduler.default_steps);
+  ui.stepsValue.textContent = ui.steps.value;
+  ui.overlay.hidden = true;
+  ui.mic.disabled = false;
+  hook.ready = true;
+  hook.vertexCount = m.vertex_count;
+  hook.fps = m.fps;
+  hook.selfTest = async () => client!.selfTest(await loadGoldenStream(model!));
+  hook.loseGpuDevice = () => client!.loseGpuDevice();
+}
+
+renderer.onBeforeRender = () => {
+  if (!session || !meter) return;
+  const v = session.sample();
+  renderer.setVertices(v);
+  const opening = meter.opening(v);
+  plot.push(opening * 1000);
+  plot.draw();
+  hook.onDisplayed(v, opening, session instanceof FileSession ? session.playbackTime : performance.now() / 1000);
+};
+
+async function stopSession(): Promise<void> {
+  const s = session;
+  session = undefined;
+  ui.stop.disabled = true;
+  ui.mic.textContent = 'Start microphone';
+  ui.mic.classList.remove('active');
+  hook.state = 'idle';
+  if (s) await s.stop();
+  if (rest) renderer.setVertices(rest);
+}
+
+async function playFile(file: File): Promise<void> {
+  if (!client || !model) return;
+  await stopSession();
+  clearMessage();
+  ui.source.textContent = `${file.name} (decoding…)`;
+  try {
+    const bytes = await file.arrayBuffer();
+    const decoder = new OfflineAudioContext(1, 1, 48000);
+    const audio = await decodeAudioFile(bytes, file.name, decoder);
+    ui.source.textContent = `${file.name} · ${audio.description} · ${(audio.channels[0].length / audio.sampleRate).toFixed(1)} s`;
+    hook.reset();
+    hook.decoded = {
+      description: audio.description,
+      seconds: audio.channels[0].length / audio.sampleRate,
+      peak: audio.channels.reduce((m, ch) => ch.reduce((a, v) => Math.max(a, Math.abs(v)), m), 0),
+    };
+    hook.state = 'buffering';
+    const s = new FileSession(audio, client, model.manifest, rest!, {
+      ddimSteps: Number(ui.steps.value),
+      onStatus: (st) => { hook.state = st.state; hook.stalls = st.stalls; },
+      onEnded: () => { if (session === s) { session = undefined; ui.stop.disabled = true; hook.state = 'ended'; renderer.setVertices(rest!); } },
+    });
+    session = s;
+    ui.stop.disabled = false;
+  } catch (e) {
+    ui.source.textContent = file.name;
+    showError(e, 'audio-corrupt', `${file.name} could not be played`);
+  }
+}
+
+async function toggleMic(): Promise<void> {
+  if (!client || !model) return;
+  if (session instanceof MicSession) return stopSession();
+  await stopSession();
+  clearMessage();
+  ui.mic.disabled = true;
+  try {
+    hook.reset();
+    const s = await MicSession.start(client, model.manifest, rest!, Number(ui.steps.value), (st) => {
+      ui.source.textContent = `${s.deviceLabel} · face ${Math.round(st.latency * 1000)} ms behind`;
+      hook.micLatency = st.latency;
+    });
+    session = s;
+    (window as any).__dbgSession = s;
+    hook.state = 'mic';
+    ui.mic.textContent = 'Stop microphone';
+    ui.mic.classList.add('active');
+    ui.stop.disabled = false;
+    ui.source.textContent = s.deviceLabel;
+  } catch (e) {
+    showError(e, 'mic-failed', 'The microphone could not be started');
+  } finally {
+    ui.mic.disabled = false;
+  }
+}
+
+ui.mic.addEventListener('click', () => void toggleMic());
+ui.stop.addEventListener('click', () => void stopSession());
+ui.steps.addEventListener('input', () => {
+  ui.stepsValue.textContent = ui.steps.value;
+  client?.setDdimSteps(Number(ui.steps.value));
+});
+ui.file.addEventListener('change', () => {
+  const f = ui.file.files?.[0];
+  if (f) void playFile(f);
+  ui.file.value = '';
+});
+ui.drop.addEventListener('keydown', (e) => { if (e.key === 'Enter' || e.key === ' ') ui.file.click(); });
+for (const type of ['dragenter', 'dragover'] as const) {
+  ui.drop.addEventListener(type, (e) => { e.preventDefault(); ui.drop.classList.add('over'); });
+}
+ui.drop.addEventListener('dragleave', () => ui.drop.classList.remove('over'));
+ui.drop.addEventListener('drop', (e) => {
+  e.preventDefault();
+  ui.drop.classList.remove('over');
+  const f = e.dataTransfer?.files?.[0];
+  if (f) void playFile(f);
+});
+// A file dropped anywhere else must not make the browser navigate away from the demo.
+window.addEventListener('dragover', (e) => e.preventDefault());
+window.addEventListener('drop', (e) => e.preventDefault());
+
+boot().catch((e) => {
+  ui.loadLabel.textContent = 'The model could not be loaded.';
+  ui.progress.hidden = true;
+  ui.badge.textContent = 'no model';
+  showError(e, 'model-load-failed', 'The model could not be loaded');
+});

@@ -1,0 +1,39 @@
+import { FacePolicyError } from '../errors';
+import type { GoldenStream } from '../../workers/protocol';
+import { fetchBinary, verifySha256, type LoadedModel } from './loader';
+
+interface GoldenIndex {
+  tensors: Record<string, { file: string; dtype: string; shape: number[] }>;
+  stream: { audio: string; n_frames: number; ddim_steps: number; frames: string; steps: { noise: string }[] };
+  tolerance: { stream_frames_m: number };
+}
+
+/** Fetches a model's golden streaming case (hash-checked like every model file). */
+export async function loadGoldenStream(model: LoadedModel): Promise<GoldenStream> {
+  const ref = model.manifest.golden?.file;
+  if (!ref) throw new FacePolicyError('golden-mismatch', `${model.baseUrl}manifest.json lists no golden vectors`);
+  const fetchChecked = async (file: string) => {
+    const url = new URL(file, new URL(model.baseUrl, globalThis.location?.href ?? 'file:///')).href;
+    const expected = model.manifest.files[file];
+    if (!expected) throw new FacePolicyError('manifest-invalid', `manifest.json has no sha256 for ${file}`);
+    const data = await fetchBinary(url, fetch, () => {});
+    await verifySha256(data, expected, url);
+    return data;
+  };
+  const index = JSON.parse(new TextDecoder().decode(await fetchChecked(ref))) as GoldenIndex;
+  const dir = ref.slice(0, ref.lastIndexOf('/') + 1);
+  const tensor = async (key: string) => {
+    const t = index.tensors[key];
+    if (!t || t.dtype !== 'float32') throw new FacePolicyError('golden-mismatch', `golden index lacks float32 tensor ${key}`);
+    return new Float32Array(await fetchChecked(dir + t.file));
+  };
+  const s = index.stream;
+  return {
+    audio: await tensor(s.audio),
+    noises: await Promise.all(s.steps.map((st) => tensor(st.noise))),
+    frames: await tensor(s.frames),
+    nFrames: s.n_frames,
+    ddimSteps: s.ddim_steps,
+    tolerance: index.tolerance.stream_frames_m,
+  };
+}

@@ -1,0 +1,122 @@
+import { FacePolicyError } from '../errors';
+import { GRAPH_NAMES, validateManifest, type GraphName, type Manifest } from './manifest';
+
+export interface LoadedModel {
+  baseUrl: string;
+  manifest: Manifest;
+  graphs: Record<GraphName, ArrayBuffer>;
+  template: ArrayBuffer;
+}
+
+export interface LoadProgress {
+  loaded: number;
+  total: number;
+  file: string;
+}
+
+/**
+ * Fetches a model folder: the manifest, then every graph and the template, each checked against
+ * the manifest's sha256 before anything uses it.
+ */
+export async function loadModel(
+  baseUrl: string,
+  onProgress: (p: LoadProgress) => void = () => {},
+  fetchFn: typeof fetch = fetch,
+): Promise<LoadedModel> {
+  const base = baseUrl.endsWith('/') ? baseUrl : `${baseUrl}/`;
+  const manifestUrl = `${base}manifest.json`;
+  const text = await fetchText(manifestUrl, fetchFn);
+  let raw: unknown;
+  try {
+    raw = JSON.parse(text);
+  } catch (e) {
+    throw new FacePolicyError('manifest-invalid', `${manifestUrl} is not valid JSON: ${(e as Error).message}`);
+  }
+  const manifest = validateManifest(raw, manifestUrl);
+  const files = [...GRAPH_NAMES.map((g) => manifest.graphs[g].file), manifest.template.file];
+  // Sizes are known only from Content-Length; until every response has arrived, the bar grows.
+  const sizes = new Map<string, number>();
+  const loaded = new Map<string, number>();
+  const report = (file: string) => {
+    let l = 0, t = 0;
+    for (const f of files) { l += loaded.get(f) ?? 0; t += sizes.get(f) ?? 0; }
+    onProgress({ loaded: l, total: Math.max(t, l), file });
+  };
+  const buffers = await Promise.all(files.map(async (file) => {
+    const url = new URL(file, new URL(base, globalThis.location?.href ?? "file:///")).href;
+    const data = await fetchBinary(url, fetchFn, (got, size) => {
+      if (size) sizes.set(file, size);
+      loaded.set(file, got);
+      report(file);
+    });
+    await verifySha256(data, manifest.files[file], url);
+    return data;
+  }));
+  const graphs = Object.fromEntries(GRAPH_NAMES.map((g, i) => [g, buffers[i]])) as Record<GraphName, ArrayBuffer>;
+  return { baseUrl: base, manifest, graphs, template: buffers[buffers.length - 1] };
+}
+
+async function fetchText(url: string, fetchFn: typeof fetch): Promise<string> {
+  const res = await request(url, fetchFn);
+  return res.text();
+}
+
+async function request(url: string, fetchFn: typeof fetch): Promise<Response> {
+  let res: Response;
+  try {
+    res = await fetchFn(url);
+  } catch (e) {
+    throw new FacePolicyError('model-load-failed', `Could not fetch ${url}: ${(e as Error).message}. Is the server running?`);
+  }
+  if (!res.ok) {
+    throw new FacePolicyError('model-load-failed',
+      `Could not fetch ${url}: HTTP ${res.status} ${res.statusText}. Check that the model folder exists and was exported completely.`);
+  }
+  return res;
+}
+
+/** Reads a response body while reporting progress. */
+export async function fetchBinary(
+  url: string,
+  fetchFn: typeof fetch,
+  onChunk: (loaded: number, total: number) => void,
+): Promise<ArrayBuffer> {
+  const res = await request(url, fetchFn);
+  const total = Number(res.headers.get('Content-Length') ?? 0);
+  if (!res.body) {
+    const buf = await res.arrayBuffer();
+    onChunk(buf.byteLength, buf.byteLength);
+    return buf;
+  }
+  const reader = res.body.getReader();
+  const chunks: Uint8Array[] = [];
+  let got = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    chunks.push(value);
+    got += value.byteLength;
+    onChunk(got, total);
+  }
+  if (total && got !== total) {
+    throw new FacePolicyError('model-load-failed', `${url} arrived incomplete (${got} of ${total} bytes). Reload the page.`);
+  }
+  const out = new Uint8Array(got);
+  let o = 0;
+  for (const c of chunks) { out.set(c, o); o += c.byteLength; }
+  return out.buffer;
+}
+
+export async function sha256Hex(data: ArrayBuffer): Promise<string> {
+  const digest = await crypto.subtle.digest('SHA-256', data);
+  return Array.from(new Uint8Array(digest), (b) => b.toString(16).padStart(2, '0')).join('');
+}
+
+export async function verifySha256(data: ArrayBuffer, expected: string, url: string): Promise<void> {
+  const actual = await sha256Hex(data);
+  if (actual !== expected) {
+    throw new FacePolicyError('hash-mismatch',
+      `${url} failed its integrity check: sha256 ${actual.slice(0, 16)}… but the manifest expects ${expected.slice(0, 16)}…. ` +
+      'The file is corrupt or from another export; re-export or re-download the model folder.');
+  }
+}

@@ -1,0 +1,186 @@
+import { FacePolicyError } from '../errors';
+import { ddimTimesteps } from '../policy/ddim';
+
+/**
+ * The model contract (docs/model-contract.md), as the browser reads it. Everything the runtime
+ * knows about a model comes from here; `validateManifest` refuses anything inconsistent before a
+ * single graph is loaded, so a bad export fails with a message instead of a garbled face.
+ */
+export const SCHEMA_VERSION = 1;
+
+export interface TensorSpec {
+  name: string;
+  shape: (number | string)[];
+  dtype: 'float32' | 'int64';
+}
+
+export interface GraphSpec {
+  file: string;
+  inputs: TensorSpec[];
+  outputs: TensorSpec[];
+}
+
+export interface Manifest {
+  schema_version: number;
+  name: string;
+  trained: boolean;
+  fps: number;
+  sample_rate: number;
+  vertex_count: number;
+  windows: {
+    horizon: number;
+    n_obs: number;
+    n_act: number;
+    executed_slice: [number, number];
+    audio_left: number;
+    audio_right: number;
+    audio_window: number;
+  };
+  actions: { eps: number; beta: number; leak: number };
+  scheduler: {
+    type: 'ddim';
+    eta: number;
+    prediction: 'epsilon';
+    train_timesteps: number;
+    alphas_cumprod: number[];
+    default_steps: number;
+    timesteps: Record<string, number[]>;
+  };
+  graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec };
+  template: { file: string; mesh: string; sha256: string };
+  regions: { lip: number[]; upper_face: number[] };
+  golden?: { file: string };
+  files: Record<string, string>;
+}
+
+/** The tensor names the streaming loop feeds and reads (fixed by the contract, not the model). */
+export const TENSORS = {
+  audio_encoder: { inputs: ['audio'], outputs: ['audio_features'] },
+  perception: { inputs: ['states', 'audio_features'], outputs: ['observation'] },
+  denoiser: { inputs: ['noisy_actions', 'timestep', 'observation'], outputs: ['noise'] },
+} as const;
+
+export type GraphName = keyof typeof TENSORS;
+export const GRAPH_NAMES = Object.keys(TENSORS) as GraphName[];
+
+/** Checks a parsed manifest.json; throws a FacePolicyError listing every problem found. */
+export function validateManifest(raw: unknown, url: string): Manifest {
+  const problems: string[] = [];
+  const fail = (msg: string) => problems.push(msg);
+  const m = raw as Manifest;
+  if (typeof raw !== 'object' || raw === null) {
+    throw new FacePolicyError('manifest-invalid', `${url} is not a JSON object.`);
+  }
+  if (m.schema_version !== SCHEMA_VERSION) {
+    throw new FacePolicyError('manifest-invalid',
+      `${url} has schema_version ${JSON.stringify(m.schema_version)}, but this app reads version ${SCHEMA_VERSION}. ` +
+      'Re-export the model with the matching training code, or update the app.');
+  }
+  const num = (path: string, v: unknown, test: (x: number) => boolean, what: string) => {
+    if (typeof v !== 'number' || !Number.isFinite(v) || !test(v)) fail(`${path} must be ${what} (got ${JSON.stringify(v)})`);
+  };
+  const posInt = (x: number) => Number.isInteger(x) && x > 0;
+  num('fps', m.fps, (x) => x > 0, 'a positive number');
+  num('sample_rate', m.sample_rate, posInt, 'a positive integer');
+  num('vertex_count', m.vertex_count, posInt, 'a positive integer');
+  const w = m.windows ?? ({} as Manifest['windows']);
+  for (const k of ['horizon', 'n_obs', 'n_act', 'audio_left', 'audio_right', 'audio_window'] as const) {
+    num(`windows.${k}`, w[k], (x) => Number.isInteger(x) && x >= 0, 'a non-negative integer');
+  }
+  if (problems.length === 0) {
+    if (w.n_obs < 1 || w.n_act < 1 || w.n_obs - 1 + w.n_act > w.horizon) {
+      fail(`windows: n_obs=${w.n_obs}, n_act=${w.n_act} do not fit horizon ${w.horizon} (need n_obs - 1 + n_act <= horizon)`);
+    }
+    const slice = w.executed_slice;
+    if (!Array.isArray(slice) || slice[0] !== w.n_obs - 1 || slice[1] !== w.n_obs - 1 + w.n_act) {
+      fail(`windows.executed_slice is ${JSON.stringify(slice)}; this runtime executes [n_obs - 1, n_obs - 1 + n_act] = [${w.n_obs - 1}, ${w.n_obs - 1 + w.n_act}]`);
+    }
+    const expected = w.audio_left + Math.ceil((w.horizon * m.sample_rate) / m.fps - 1e-9) + w.audio_right;
+    if (w.audio_window !== expected) fail(`windows.audio_window is ${w.audio_window}, but audio_left + ceil(horizon * sample_rate / fps) + audio_right = ${expected}`);
+  }
+  const a = m.actions ?? ({} as Manifest['actions']);
+  num('actions.eps', a.eps, (x) => x > 0, 'positive');
+  num('actions.beta', a.beta, (x) => x > 0, 'positive');
+  num('actions.leak', a.leak, (x) => x >= 0 && x < 1, 'in [0, 1)');
+  validateScheduler(m.scheduler, fail);
+  validateGraphs(m, fail);
+  const t = m.template;
+  if (!t || typeof t.file !== 'string' || typeof t.mesh !== 'string') fail('template must name a file and a mesh');
+  for (const region of ['lip', 'upper_face'] as const) {
+    const r = m.regions?.[region];
+    if (!Array.isArray(r) || r.length === 0 || r.some((i) => !Number.isInteger(i) || i < 0 || i >= m.vertex_count)) {
+      fail(`regions.${region} must be a non-empty list of vertex indices below vertex_count`);
+    }
+  }
+  if (typeof m.files !== 'object' || m.files === null) fail('files (sha256 of every file) is missing');
+  else {
+    const needed = [...GRAPH_NAMES.map((g) => m.graphs?.[g]?.file), t?.file].filter((f): f is string => typeof f === 'string');
+    for (const f of needed) {
+      if (!/^[0-9a-f]{64}$/.test(m.files[f] ?? '')) fail(`files has no sha256 for ${f}`);
+    }
+    if (t?.sha256 && m.files[t.file] && t.sha256 !== m.files[t.file]) fail('template.sha256 disagrees with files[template.file]');
+    for (const f of Object.keys(m.files)) if (f.includes('..') || f.startsWith('/')) fail(`files lists a path outside the model folder: ${f}`);
+  }
+  if (problems.length) {
+    throw new FacePolicyError('manifest-invalid',
+      `${url} is not a valid model manifest:\n- ${problems.join('\n- ')}\nRe-export the model (facepolicy export).`);
+  }
+  return m;
+}
+
+function validateScheduler(s: Manifest['scheduler'] | undefined, fail: (m: string) => void): void {
+  if (!s) return void fail('scheduler is missing');
+  if (s.type !== 'ddim' || s.prediction !== 'epsilon' || s.eta !== 0) {
+    fail(`scheduler must be deterministic DDIM with epsilon prediction (got type=${s.type}, prediction=${s.prediction}, eta=${s.eta})`);
+  }
+  const T = s.train_timesteps;
+  if (!Number.isInteger(T) || T < 1) return void fail('scheduler.train_timesteps must be a positive integer');
+  const acp = s.alphas_cumprod;
+  if (!Array.isArray(acp) || acp.length !== T || acp.some((x) => !(x > 0 && x <= 1))) {
+    fail(`scheduler.alphas_cumprod must hold ${T} values in (0, 1]`);
+  }
+  const table = s.timesteps ?? {};
+  for (const [k, ts] of Object.entries(table)) {
+    const ours = Number(k) >= 1 && Number(k) <= T ? ddimTimesteps(T, Number(k)) : null;
+    if (!ours || JSON.stringify(ours) !== JSON.stringify(ts)) {
+      fail(`scheduler.timesteps[${k}] is ${JSON.stringify(ts)}; trailing spacing gives ${JSON.stringify(ours)}`);
+      break;
+    }
+  }
+  if (!(String(s.default_steps) in table)) fail(`scheduler.default_steps ${s.default_steps} is not among the listed step counts`);
+}
+
+function validateGraphs(m: Manifest, fail: (msg: string) => void): void {
+  if (!m.graphs) return void fail('graphs is missing');
+  const { horizon: H, n_obs, audio_window: W } = m.windows ?? ({} as Manifest['windows']);
+  const V = m.vertex_count;
+  const A = m.graphs.audio_encoder?.outputs?.[0]?.shape?.[2];
+  const O = m.graphs.perception?.outputs?.[0]?.shape?.[2];
+  const expected: Record<GraphName, Record<string, (number | string)[]>> = {
+    audio_encoder: { audio: ['batch', W], audio_features: ['batch', H, A ?? '?'] },
+    perception: { states: ['batch', n_obs, V, 3], audio_features: ['batch', H, A ?? '?'], observation: ['batch', H, O ?? '?'] },
+    denoiser: { noisy_actions: ['batch', H, 3 * V], timestep: ['batch'], observation: ['batch', H, O ?? '?'], noise: ['batch', H, 3 * V] },
+  };
+  for (const g of GRAPH_NAMES) {
+    const spec = m.graphs[g];
+    if (!spec || typeof spec.file !== 'string') { fail(`graphs.${g} is missing or names no file`); continue; }
+    for (const side of ['inputs', 'outputs'] as const) {
+      const names = (spec[side] ?? []).map((t) => t.name);
+      for (const name of TENSORS[g][side]) {
+        const t = spec[side]?.find((x) => x.name === name);
+        if (!t) { fail(`graphs.${g}.${side} lacks "${name}" (has ${names.join(', ') || 'none'})`); continue; }
+        const want = expected[g][name];
+        const shapeOk = Array.isArray(t.shape) && t.shape.length === want.length &&
+          t.shape.every((d, i) => i === 0 ? typeof d === 'string' || d === 1 : d === want[i] && typeof d === 'number');
+        if (!shapeOk) fail(`graphs.${g} ${name} has shape ${JSON.stringify(t.shape)}, expected ${JSON.stringify(want)}`);
+        const dtype = name === 'timestep' ? 'int64' : 'float32';
+        if (t.dtype !== dtype) fail(`graphs.${g} ${name} has dtype ${t.dtype}, expected ${dtype}`);
+      }
+    }
+  }
+}
+
+/** The DDIM step counts this model supports, ascending. */
+export function supportedSteps(m: Manifest): number[] {
+  return Object.keys(m.scheduler.timesteps).map(Number).sort((x, y) => x - y);
+}

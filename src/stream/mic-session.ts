@@ -1,0 +1,91 @@
+import { Microphone } from '../audio/microphone';
+import { FrameTimeline } from '../face/timeline';
+import type { FramesEvent, InferenceClient } from '../inference/client';
+import type { Manifest } from '../model/manifest';
+
+export interface MicStatus {
+  /** Seconds from capturing a sound to showing the face for it. */
+  latency: number;
+  /** Seconds of captured audio the model has not processed yet. */
+  backlog: number;
+}
+
+/**
+ * Live microphone -> face. Frames are shown on the page's clock, a fixed delay after their audio
+ * was captured. The delay starts at what the first step needs (its look-ahead plus compute) and
+ * only grows when a step arrives late, so the face stays as close to the voice as this machine
+ * allows without stutter.
+ */
+export class MicSession {
+  readonly timeline: FrameTimeline;
+  private mic?: Microphone;
+  private readonly stream: number;
+  private captureStart = -1; // page clock (s) at which sample 0 was captured
+  private captured = 0;
+  private processed = 0;
+  private delay = -1;
+  private stopped = false;
+
+  private constructor(private readonly client: InferenceClient, private readonly manifest: Manifest, template: Float32Array, ddimSteps: number, private readonly onStatus?: (s: MicStatus) => void) {
+    this.timeline = new FrameTimeline(manifest.fps, template.length, Infinity, template);
+    this.stream = client.start(ddimSteps);
+  }
+
+  static async start(client: InferenceClient, manifest: Manifest, template: Float32Array, ddimSteps: number, onStatus?: (s: MicStatus) => void): Promise<MicSession> {
+    const session = new MicSession(client, manifest, template, ddimSteps, onStatus);
+    try {
+      session.mic = await Microphone.open(manifest.sample_rate, (samples) => session.onSamples(samples));
+    } catch (e) {
+      client.stop(session.stream);
+      throw e;
+    }
+    return session;
+  }
+
+  get streamId(): number {
+    return this.stream;
+  }
+
+  get deviceLabel(): string {
+    return this.mic?.deviceLabel ?? '';
+  }
+
+  /** Seconds of audio captured so far. */
+  get capturedSeconds(): number {
+    return this.captured / this.manifest.sample_rate;
+  }
+
+  private onSamples(samples: Float32Array): void {
+    if (this.stopped) return;
+    const now = performance.now() / 1000;
+    this.captured += samples.length;
+    // The batch just delivered ends now; its first sample was captured a batch earlier.
+    if (this.captureStart < 0) this.captureStart = now - samples.length / this.manifest.sample_rate;
+    this.client.pushAudio(this.stream, samples);
+  }
+
+  onFrames(e: FramesEvent): void {
+    this.timeline.push(e.first, e.vertices);
+    this.processed = e.nextSamplesNeeded;
+    const now = performance.now() / 1000;
+    const fps = this.manifest.fps;
+    // Frame `first` should be on screen no earlier than now: that sets the smallest delay.
+    const needed = now + 0.03 - (this.captureStart + e.first / fps);
+    if (needed > this.delay) {
+      this.delay = this.delay < 0 ? needed : Math.min(needed, this.delay + 0.25);
+      this.timeline.startTime = this.captureStart + this.delay;
+    }
+    this.onStatus?.({ latency: this.delay, backlog: Math.max(0, (this.captured - this.processed) / this.manifest.sample_rate) });
+  }
+
+  sample(): Float32Array {
+    return this.timeline.sample(performance.now() / 1000);
+  }
+
+  async stop(): Promise<void> {
+    if (this.stopped) return;
+    this.stopped = true;
+    this.client.stop(this.stream);
+    await this.mic?.stop();
+  }
+}

@@ -1,0 +1,49 @@
+import type { BackendInfo, SelfTestResult } from '../../workers/protocol';
+
+/**
+ * window.__facepolicy: a small, stable view of the app's state for end-to-end tests and for
+ * debugging from the console. Read-only apart from reset(); no behaviour depends on it.
+ */
+export class TestHook {
+  ready = false;
+  error: { code: string; message: string } | null = null;
+  backend: BackendInfo | null = null;
+  vertexCount = 0;
+  fps = 0;
+  state: 'idle' | 'buffering' | 'playing' | 'ended' | 'stopped' | 'mic' = 'idle';
+  framesReceived = 0;
+  framesShown = 0;
+  stalls = 0;
+  micLatency = 0;
+  mouthOpening = 0;
+  /** The last decoded file: what the decoder made of it. */
+  decoded: { description: string; seconds: number; peak: number } | null = null;
+  /** Per displayed frame of the current session: playback (or page) time and mouth opening. */
+  trace: { t: number; opening: number }[] = [];
+  /** Per policy step: wall time and real-time factor. */
+  steps: { ms: number; rtf: number }[] = [];
+  private latest: Float32Array | null = null;
+  selfTest: () => Promise<SelfTestResult> = () => Promise.reject(new Error('not ready'));
+  loseGpuDevice: () => void = () => {};
+
+  reset(): void {
+    this.framesReceived = 0;
+    this.framesShown = 0;
+    this.stalls = 0;
+    this.trace = [];
+    this.steps = [];
+    this.error = null;
+  }
+
+  onDisplayed(vertices: Float32Array, opening: number, t: number): void {
+    this.latest = vertices;
+    this.mouthOpening = opening;
+    this.framesShown++;
+    if (this.trace.length < 100_000) this.trace.push({ t, opening });
+  }
+
+  /** The vertex frame on screen now (a copy). */
+  vertices(): number[] {
+    return this.latest ? Array.from(this.latest) : [];
+  }
+}

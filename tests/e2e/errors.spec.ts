@@ -1,0 +1,71 @@
+import { expect, test } from '@playwright/test';
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+import { dropFile, fixture, hook, waitReady } from './helpers';
+
+test.describe('bad audio files show the right message', () => {
+  const cases: [string, string, RegExp][] = [
+    ['bad_truncated.wav', 'audio-truncated', /bad_truncated\.wav is truncated: its header promises 0\.50 s of audio but the file holds only 0\.02 s/],
+    ['bad_no_fmt.wav', 'audio-corrupt', /bad_no_fmt\.wav is not a valid WAV file: it has no format chunk/],
+    ['bad_adpcm.wav', 'audio-unsupported', /bad_adpcm\.wav is a WAV file with Microsoft ADPCM-compressed audio/],
+    ['bad_text.mp3', 'audio-unsupported', /bad_text\.mp3 is not an audio file this browser can read/],
+    ['bad_mp3_cut.mp3', 'audio-corrupt', /bad_mp3_cut\.mp3 looks like MP3 audio, but this browser could not decode it/],
+    ['bad_empty.wav', 'audio-empty', /bad_empty\.wav is empty/],
+  ];
+  test('every broken file, one page', async ({ page }) => {
+    await page.goto('/');
+    await waitReady(page);
+    for (const [name, code, text] of cases) {
+      await dropFile(page, fixture(name));
+      const message = page.locator('#message');
+      await expect(message, name).toHaveAttribute('data-code', code);
+      await expect(message, name).toHaveText(text);
+      expect((await hook(page)).state).toBe('idle');
+    }
+  });
+});
+
+test('a missing model folder says what is missing', async ({ page }) => {
+  await page.goto('/?model=nonexistent');
+  await expect(page.locator('#message')).toHaveAttribute('data-code', 'model-load-failed');
+  await expect(page.locator('#message')).toContainText('/models/nonexistent/manifest.json: HTTP 404');
+  await expect(page.locator('#load-label')).toHaveText('The model could not be loaded.');
+});
+
+test('a model file that fails its hash check is refused', async ({ page }) => {
+  const manifest = JSON.parse(readFileSync(resolve(import.meta.dirname, '../../models/default/manifest.json'), 'utf8'));
+  const file = manifest.graphs.denoiser.file;
+  await page.route(`**/models/default/${file}`, async (route) => {
+    const res = await route.fetch();
+    const body = Buffer.from(await res.body());
+    body[body.length - 1] ^= 0xff; // one flipped byte
+    await route.fulfill({ response: res, body });
+  });
+  await page.goto('/');
+  await expect(page.locator('#message')).toHaveAttribute('data-code', 'hash-mismatch');
+  await expect(page.locator('#message')).toContainText(`${file} failed its integrity check`);
+  expect((await hook(page)).ready).toBe(false);
+});
+
+test('an inconsistent manifest is refused before loading graphs', async ({ page }) => {
+  await page.route('**/models/default/manifest.json', async (route) => {
+    const res = await route.fetch();
+    const m = await res.json();
+    m.windows.n_act = 12;
+    await route.fulfill({ response: res, json: m });
+  });
+  await page.goto('/');
+  await expect(page.locator('#message')).toHaveAttribute('data-code', 'manifest-invalid');
+  await expect(page.locator('#message')).toContainText('do not fit horizon');
+});
+
+test('no microphone device', async ({ page, context }) => {
+  // No fake device flags in this launch: the machine has no capture device at all.
+  await context.grantPermissions(['microphone']);
+  await page.goto('/');
+  await waitReady(page);
+  await page.locator('#mic').click();
+  await expect(page.locator('#message')).toHaveAttribute('data-code', 'mic-missing');
+  await expect(page.locator('#message')).toContainText('No microphone was found');
+  expect((await hook(page)).state).toBe('idle');
+});

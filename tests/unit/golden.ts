@@ -1,0 +1,53 @@
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+
+export const MODEL_DIR = resolve(import.meta.dirname, '../../models/default');
+
+export interface GoldenTensor { file: string; dtype: 'float32' | 'int64'; shape: number[] }
+export interface GoldenIndex {
+  tensors: Record<string, GoldenTensor>;
+  cases: Record<string, { inputs: Record<string, string>; outputs: Record<string, string> }>;
+  stream: {
+    audio: string; n_frames: number; ddim_steps: number; frames: string; clamped_actions: number;
+    steps: ({ c: number; audio_window_start: number } & Record<string, string | number>)[];
+  };
+  tolerance: { graphs: number; stream_frames_m: number };
+}
+
+export function readBuffer(path: string): ArrayBuffer {
+  const b = readFileSync(path);
+  return b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength) as ArrayBuffer;
+}
+
+export function loadGolden(modelDir = MODEL_DIR) {
+  const index = JSON.parse(readFileSync(resolve(modelDir, 'golden/index.json'), 'utf8')) as GoldenIndex;
+  const tensor = (key: string): Float32Array | BigInt64Array => {
+    const t = index.tensors[key];
+    if (!t) throw new Error(`golden/index.json has no tensor ${key}`);
+    const buf = readBuffer(resolve(modelDir, 'golden', t.file));
+    return t.dtype === 'int64' ? new BigInt64Array(buf) : new Float32Array(buf);
+  };
+  return { index, tensor, f32: (key: string) => tensor(key) as Float32Array };
+}
+
+/** POSITION of a named mesh in an uncompressed .glb, as the model's vertex space. */
+export function glbMeshPositions(path: string, mesh: string): Float32Array {
+  const buf = readBuffer(path);
+  const view = new DataView(buf);
+  const jsonLen = view.getUint32(12, true);
+  const gltf = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 20, jsonLen)));
+  const bin = 20 + jsonLen + 8;
+  const node = gltf.nodes.find((n: { name?: string; mesh?: number }) => n.name === mesh && n.mesh !== undefined);
+  const m = node ? gltf.meshes[node.mesh] : gltf.meshes.find((x: { name?: string }) => x.name === mesh);
+  const acc = gltf.accessors[m.primitives[0].attributes.POSITION];
+  if (acc.componentType !== 5126) throw new Error('positions are not float32 (compressed template?)');
+  const bv = gltf.bufferViews[acc.bufferView];
+  return new Float32Array(buf.slice(bin + (bv.byteOffset ?? 0) + (acc.byteOffset ?? 0), bin + (bv.byteOffset ?? 0) + (acc.byteOffset ?? 0) + acc.count * 12));
+}
+
+export function maxAbs(a: ArrayLike<number>, b: ArrayLike<number>): number {
+  if (a.length !== b.length) throw new Error(`length ${a.length} != ${b.length}`);
+  let m = 0;
+  for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+  return m;
+}

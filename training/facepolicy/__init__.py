@@ -1,0 +1,1 @@
+"""FacePolicy training side: corpus, 3DFacePolicy model, evaluation and ONNX export."""

@@ -1,0 +1,33 @@
+"""The `facepolicy` command. Each subcommand lives with the code it drives and is imported
+lazily, so `facepolicy corpus` does not pay for importing torch."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help). Each module defines add_arguments(parser) and run(args) -> int.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "template": ("facepolicy.template.cli", "extract the template head asset from a glTF head with ARKit morph targets"),
+    "corpus": ("facepolicy.corpus.cli", "generate the synthetic talking-face corpus"),
+    "train": ("facepolicy.policy.train", "train a 3DFacePolicy model"),
+    "eval": ("facepolicy.policy.evaluate", "evaluate a checkpoint or exported model on a test split"),
+    "export": ("facepolicy.policy.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
+    "animate": ("facepolicy.policy.animate", "animate an audio file with an exported model"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="facepolicy", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    modules = {}
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        modules[name] = module
+        module.add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+    args = parser.parse_args(argv)
+    return int(modules[args.command].run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""`facepolicy animate in.wav -o out.npz`: animate an audio file with an exported model (ONNX
+graphs on onnxruntime, through the reference streaming loop).
+
+The .npz holds `vertices` (T, V, 3) float32 in metres at `fps`, `fps`, `sample_rate`, and
+`template` (V, 3). Any common audio file: WAV/FLAC/OGG through libsndfile, anything else through
+ffmpeg; any sample rate and channel count (mixed down and resampled)."""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("audio", help="input audio file")
+    p.add_argument("-o", "--out", required=True, help="output .npz")
+    p.add_argument("--model", default="models/default", help="exported model folder")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from .audio_io import AudioError, read_audio
+    from .package import ManifestError, OnnxRuntime
+    from .stream import gaussian_noise, run_stream
+
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise SystemExit(f"{out}: the output must be a .npz file")
+    try:
+        runtime = OnnxRuntime(args.model, threads=args.threads)
+        audio = read_audio(args.audio, runtime.cfg.sample_rate)
+    except (AudioError, ManifestError) as exc:
+        raise SystemExit(f"animate: {exc}") from exc
+    result = run_stream(runtime, audio, steps=args.steps, noise=gaussian_noise(args.seed))
+    if result.clamped_actions:
+        print(f"warning: {result.clamped_actions} actions were outside the inverse's domain and were clamped")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.stem + ".tmp.npz")
+    np.savez_compressed(tmp, vertices=result.frames, fps=np.float32(runtime.cfg.fps),
+                        sample_rate=np.int32(runtime.cfg.sample_rate), template=runtime.template)
+    os.replace(tmp, out)
+    print(f"{out}: {len(result.frames)} frames at {runtime.cfg.fps:g} fps ({len(audio) / runtime.cfg.sample_rate:.2f} s of audio)")
+    return 0

@@ -1,0 +1,58 @@
+"""Training examples: one policy step cut from a sequence with exactly the runtime's windowing
+(windows.py), and a pool of augmented sequences that batches are drawn from (augmenting a
+sequence costs more than a training step, so each augmented copy serves several batches)."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import actions as A
+from .config import ModelConfig
+from .windows import audio_window, first_horizon_frame, padded_states
+
+
+def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vertices: np.ndarray,
+                 visemes: np.ndarray | None, c: int) -> dict[str, np.ndarray]:
+    """The training example of the policy step at current frame c (see windows.py)."""
+    n0 = first_horizon_frame(cfg, c)
+    # x^{n_0} .. x^{n_0 + H}: the observed history, then the states the horizon's actions reach.
+    states = padded_states(vertices, template, n0, cfg.horizon + 1)
+    acts = A.actions_from_vertices(states, template, cfg.eps, cfg.beta, cfg.leak)
+    frames = np.arange(n0, n0 + cfg.horizon) + 1  # action a^n produces the mouth shape of frame n+1
+    if visemes is None:
+        vis = np.full(cfg.horizon, -1, np.int64)
+    else:
+        vis = np.where((frames >= 0) & (frames < len(visemes)), visemes[np.clip(frames, 0, len(visemes) - 1)], 0)
+    return {
+        "audio": audio_window(cfg, audio, c),
+        "states": states[:cfg.n_obs],
+        "start": states[0],
+        "targets": states[1:],
+        "actions": acts.reshape(cfg.horizon, -1),
+        "visemes": vis.astype(np.int64),
+    }
+
+
+class SequencePool:
+    """A fixed number of (augmented) sequences; `refresh` swaps a few for new draws."""
+
+    def __init__(self, load, ids: list[str], size: int, rng: np.random.Generator):
+        if not ids:
+            raise ValueError("no training sequences: the split is empty")
+        self.load, self.ids, self.rng = load, ids, rng
+        self.items = [self._draw() for _ in range(min(size, max(len(ids), 1) * 4))]
+
+    def _draw(self):
+        return self.load(self.ids[int(self.rng.integers(len(self.ids)))], self.rng)
+
+    def refresh(self, count: int) -> None:
+        for _ in range(count):
+            self.items[int(self.rng.integers(len(self.items)))] = self._draw()
+
+    def batch(self, cfg: ModelConfig, template: np.ndarray, batch_size: int) -> dict[str, np.ndarray]:
+        examples = []
+        for _ in range(batch_size):
+            seq = self.items[int(self.rng.integers(len(self.items)))]
+            t = seq.vertices.shape[0]
+            c = int(self.rng.integers(0, max(t - 1, 1)))
+            examples.append(make_example(cfg, template, seq.audio, seq.vertices, seq.viseme_ids, c))
+        return {k: np.stack([e[k] for e in examples]) for k in examples[0]}

@@ -1,0 +1,107 @@
+"""Every number that defines a model: stored in each checkpoint and, for the runtime part, in the
+exported manifest. Two checkpoints are compatible exactly when their configs are equal."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    # time base
+    fps: float = 30.0
+    sample_rate: int = 16000
+    # windows (paper: H = 16, N_obs = N_act = 8)
+    horizon: int = 16
+    n_obs: int = 8
+    n_act: int = 8
+    # actions: a = eps * exp(-beta ||D||^2) * D, D with the anchoring leak (see actions.py)
+    eps: float = 1000.0
+    beta: float = 0.1
+    leak: float = 0.03
+    n_vertices: int = 2694
+    # vertex states enter the network as (x - template) * state_scale
+    state_scale: float = 100.0
+    # audio encoder: "scratch" (trained with the model, log-mel front end inside the graph) or
+    # "hubert" (transformers' HubertModel loaded from the local directory hubert_dir, never downloaded)
+    audio_encoder: str = "scratch"
+    hubert_dir: str = ""
+    hubert_frozen: bool = True
+    audio_left: int = 2400  # samples of context before the horizon's first frame
+    audio_right: int = 2400  # samples of look-ahead after the horizon's last frame
+    n_fft: int = 400
+    hop: int = 160
+    n_mels: int = 64
+    audio_channels: int = 128
+    audio_dim: int = 128
+    n_visemes: int = 15
+    # perception
+    state_dim: int = 128
+    gru_hidden: int = 128
+    # decision: conditional 1-D U-Net
+    action_proj: int = 64  # width right after/before the 8082-channel 1x1 projections
+    down_dims: tuple[int, ...] = (128, 192)
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 64
+    cond_dim: int = 128
+    # diffusion
+    train_timesteps: int = 100
+    inference_steps: int = 4
+
+    def __post_init__(self):
+        if self.n_obs < 1 or self.n_act < 1 or self.n_obs - 1 + self.n_act > self.horizon:
+            raise ValueError(f"windows n_obs={self.n_obs}, n_act={self.n_act} do not fit horizon {self.horizon}: "
+                             "need n_obs - 1 + n_act <= horizon")
+        if self.horizon % (2 ** (len(self.down_dims) - 1)):
+            raise ValueError(f"horizon {self.horizon} must be divisible by 2^(len(down_dims)-1)")
+        if not (0.0 <= self.leak < 1.0):
+            raise ValueError(f"leak must be in [0, 1), got {self.leak}")
+        if self.beta <= 0 or self.eps <= 0:
+            raise ValueError("eps and beta must be positive")
+        if self.audio_encoder not in ("scratch", "hubert"):
+            raise ValueError(f"audio_encoder must be 'scratch' or 'hubert', got {self.audio_encoder!r}")
+        if self.audio_encoder == "hubert" and not self.hubert_dir:
+            raise ValueError("audio_encoder 'hubert' needs hubert_dir: a local folder with config.json and weights")
+
+    @property
+    def action_channels(self) -> int:
+        return self.n_vertices * 3
+
+    @property
+    def obs_dim(self) -> int:
+        return 2 * self.gru_hidden
+
+    @property
+    def samples_per_frame(self) -> float:
+        return self.sample_rate / self.fps
+
+    @property
+    def audio_window(self) -> int:
+        """Samples the audio encoder reads per policy step."""
+        return self.audio_left + math.ceil(self.horizon * self.samples_per_frame) + self.audio_right
+
+    @property
+    def mel_frames(self) -> int:
+        return 1 + (self.audio_window - self.n_fft) // self.hop
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["down_dims"] = list(self.down_dims)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown model config keys {sorted(unknown)}")
+        d = dict(d)
+        if "down_dims" in d:
+            d["down_dims"] = tuple(d["down_dims"])
+        return cls(**d)
+
+    def mismatches(self, other: "ModelConfig") -> list[str]:
+        """Human-readable differences, for the error on loading a checkpoint of another config."""
+        a, b = self.to_dict(), other.to_dict()
+        return [f"{k}: {a[k]!r} != {b[k]!r}" for k in a if a[k] != b[k]]

@@ -1,0 +1,52 @@
+"""DDPM training noise and the DDIM sampler (eta = 0), in numpy so the streaming loop needs no torch.
+
+Schedule: the cosine ("squaredcos_cap_v2") betas of Nichol & Dhariwal, as diffusion policy uses,
+over T training steps. DDIM timesteps use "trailing" spacing (Lin et al., 2024): the first step
+always starts at t = T-1, where the sample is pure noise, which matters with only a few steps.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def cosine_betas(train_timesteps: int, max_beta: float = 0.999) -> np.ndarray:
+    def alpha_bar(t):
+        return math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2
+
+    t = train_timesteps
+    return np.array([min(1 - alpha_bar((i + 1) / t) / alpha_bar(i / t), max_beta) for i in range(t)], np.float64)
+
+
+def alphas_cumprod(train_timesteps: int) -> np.ndarray:
+    """alpha-bar_t for t = 0 .. T-1 (float64; the manifest stores it)."""
+    return np.cumprod(1.0 - cosine_betas(train_timesteps))
+
+
+def ddim_timesteps(train_timesteps: int, steps: int) -> list[int]:
+    """Trailing spacing: t_i = round(T - i*T/K) - 1, i = 0..K-1 (descending, first = T-1)."""
+    if not 1 <= steps <= train_timesteps:
+        raise ValueError(f"DDIM step count must be in 1..{train_timesteps}, got {steps}")
+    ratio = train_timesteps / steps
+    return [int(round(train_timesteps - i * ratio)) - 1 for i in range(steps)]
+
+
+def ddim_step(sample: np.ndarray, eps_hat: np.ndarray, t: int, t_prev: int, acp: np.ndarray) -> np.ndarray:
+    """One deterministic DDIM update from timestep t to t_prev (t_prev = -1: to the clean sample,
+    alpha-bar = 1). Float32 arithmetic with float64 schedule constants cast once."""
+    a_t = np.float32(acp[t])
+    a_prev = np.float32(acp[t_prev] if t_prev >= 0 else 1.0)
+    x0 = (sample - np.sqrt(np.float32(1) - a_t) * eps_hat) / np.sqrt(a_t)
+    return (np.sqrt(a_prev) * x0 + np.sqrt(np.float32(1) - a_prev) * eps_hat).astype(np.float32)
+
+
+def ddim_sample(denoise, noise: np.ndarray, train_timesteps: int, steps: int, acp: np.ndarray | None = None) -> np.ndarray:
+    """Run K DDIM steps from `noise`; denoise(sample, t) -> predicted noise."""
+    acp = alphas_cumprod(train_timesteps) if acp is None else acp
+    ts = ddim_timesteps(train_timesteps, steps)
+    x = noise.astype(np.float32)
+    for i, t in enumerate(ts):
+        t_prev = ts[i + 1] if i + 1 < len(ts) else -1
+        x = ddim_step(x, denoise(x, t), t, t_prev, acp)
+    return x

@@ -1,0 +1,127 @@
+"""`facepolicy eval`: metrics of a model on a dataset split, next to the static template and the
+loudness -> jawOpen heuristic. The model runs through the reference streaming loop (closed loop,
+exactly as in the browser), from the exported ONNX folder or a training checkpoint.
+
+    facepolicy eval --model models/default --data data/corpus-default --split test --json runs/default/eval.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm², abs)", 1e6),
+         "ufve": ("UFVE (mm)", 1e3), "lip_jerk": ("lip jerk (m/s³)", 1.0)}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", help="exported model folder (runs the ONNX graphs with onnxruntime)")
+    src.add_argument("--checkpoint", help="training checkpoint (runs the PyTorch model, EMA weights)")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--template", default=None,
+                   help="template folder for the jawOpen heuristic (default: the model's or build/template)")
+    p.add_argument("--fit-sequences", type=int, default=60, help="training sequences used to fit the heuristic")
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="write all numbers to this JSON file")
+
+
+def markdown_table(results: dict[str, dict]) -> str:
+    keys = list(UNITS)
+    lines = ["| method | " + " | ".join(UNITS[k][0] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | " + " | ".join(f"{r[k] * UNITS[k][1]:.4g}" for k in keys) + " |")
+    return "\n".join(lines)
+
+
+def evaluate_runtime(runtime, ds, ids, steps, seed, progress=True):
+    import numpy as np
+    from tqdm import tqdm
+
+    from .metrics import aggregate, sequence_metrics
+    from .stream import gaussian_noise, run_stream
+
+    per, clamped = [], 0
+    for i, sid in enumerate(tqdm(ids, desc="model", disable=not progress)):
+        seq = ds[sid]
+        res = run_stream(runtime, seq.audio, steps=steps, noise=gaussian_noise(seed + i), n_frames=len(seq.vertices))
+        clamped += res.clamped_actions
+        per.append(sequence_metrics(res.frames, seq.vertices, np.asarray(ds.template), ds.lip, ds.upper_face, ds.fps))
+    out = aggregate(per)
+    out["clamped_actions"] = clamped
+    return out
+
+
+def evaluate_baselines(ds, ids, template_asset, fit_ids):
+    import numpy as np
+
+    from .baselines import JawHeuristic
+    from .metrics import aggregate, sequence_metrics
+
+    tmpl = np.asarray(ds.template, np.float32)
+    jaw = template_asset.morph_deltas[template_asset.morph_names.index("jawOpen")]
+    heuristic = JawHeuristic(tmpl, jaw, ds.sample_rate, ds.fps).fit([ds[i] for i in fit_ids], ds.lip)
+    static, loud = [], []
+    for sid in ids:
+        seq = ds[sid]
+        t = len(seq.vertices)
+        static.append(sequence_metrics(np.repeat(tmpl[None], t, 0), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
+        loud.append(sequence_metrics(heuristic.predict(seq.audio, t), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
+    return {"static template": aggregate(static), "loudness → jawOpen": {**aggregate(loud), "gain": heuristic.gain,
+                                                                        "range_db": heuristic.range_db}}
+
+
+def run(args) -> int:
+    # Spinning OpenMP threads collapse when another process shares the cores (measured: 0.5 s ->
+    # 8.4 s per training step on 2 busy cores); passive waiting costs nothing when the cores are free.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    import numpy as np
+    import torch
+
+    from ..datasets import open_dataset
+    from ..template import load_template
+    from .stream import TorchRuntime
+
+    torch.set_num_threads(args.threads)
+    ds = open_dataset(args.data)
+    ids = ds.ids(args.split)[: args.limit] if args.limit else ds.ids(args.split)
+    if not ids:
+        raise SystemExit(f"{args.data}: split {args.split!r} is empty")
+    if args.model:
+        from .package import OnnxRuntime
+
+        runtime = OnnxRuntime(args.model, threads=args.threads)
+        name = f"3DFacePolicy ({Path(args.model).name})"
+        template_dir = args.template or args.model
+    else:
+        from .checkpoint import load_model
+
+        runtime = TorchRuntime(load_model(args.checkpoint))
+        name = f"3DFacePolicy ({args.checkpoint})"
+        template_dir = args.template or "/work/main/build/template"
+    if runtime.template.shape != np.asarray(ds.template).shape or not np.allclose(runtime.template, ds.template, atol=1e-6):
+        raise SystemExit(f"{args.data}: the dataset's template is not the model's template; metrics would be meaningless")
+    steps = args.steps or runtime.cfg.inference_steps
+    results = {f"{name}, K={steps}": evaluate_runtime(runtime, ds, ids, steps, args.seed)}
+    if not args.no_baselines:
+        template_asset = load_template(template_dir)
+        train_ids = ds.ids("train")
+        rng = np.random.default_rng(args.seed)
+        fit_ids = [train_ids[i] for i in rng.permutation(len(train_ids))[: args.fit_sequences]]
+        results.update(evaluate_baselines(ds, ids, template_asset, fit_ids))
+    print(f"\n{args.split} split of {args.data}: {len(ids)} sequences\n")
+    print(markdown_table(results))
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps({"data": args.data, "split": args.split, "sequences": len(ids), "steps": steps,
+                                   "results": results}, indent=1) + "\n")
+        os.replace(tmp, path)
+    return 0

@@ -1,0 +1,72 @@
+"""Quality metrics on vertex sequences (T, V, 3) in metres, with the template's region masks.
+
+- MVE: mean over frames and vertices of the L2 vertex error.
+- LVE: per frame, the maximum over lip vertices of the squared L2 error; averaged over frames
+  (the CodeTalker / FaceDiffuser / UniTalker definition).
+- UFVE: mean L2 error over upper-face vertices.
+- FDD: upper-face dynamics deviation (CodeTalker): for each upper-face vertex the standard
+  deviation over time of its squared displacement from the template, averaged over the vertices;
+  FDD is that value for the ground truth minus that for the prediction (signed per sequence; the
+  evaluation reports the mean of its absolute value and the signed mean).
+- Lip jerk: mean norm of the third time derivative of lip vertex positions (m/s^3): smoothness.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _check(pred: np.ndarray, gt: np.ndarray) -> None:
+    if pred.shape != gt.shape or pred.ndim != 3 or pred.shape[2] != 3:
+        raise ValueError(f"prediction {pred.shape} and ground truth {gt.shape} must both be (T, V, 3)")
+    if not (np.all(np.isfinite(pred)) and np.all(np.isfinite(gt))):
+        raise ValueError("vertex sequences contain NaN or inf")
+
+
+def mve(pred, gt) -> float:
+    _check(pred, gt)
+    return float(np.linalg.norm(pred - gt, axis=2).mean())
+
+
+def lve(pred, gt, lip) -> float:
+    _check(pred, gt)
+    sq = np.sum((pred[:, lip] - gt[:, lip]) ** 2, axis=2)
+    return float(sq.max(axis=1).mean())
+
+
+def ufve(pred, gt, upper) -> float:
+    _check(pred, gt)
+    return float(np.linalg.norm(pred[:, upper] - gt[:, upper], axis=2).mean())
+
+
+def upper_dynamics(x, template, upper) -> float:
+    motion = np.sum((x[:, upper] - template[upper]) ** 2, axis=2)  # (T, |upper|)
+    return float(motion.std(axis=0).mean())
+
+
+def fdd(pred, gt, template, upper) -> float:
+    _check(pred, gt)
+    return upper_dynamics(gt, template, upper) - upper_dynamics(pred, template, upper)
+
+
+def lip_jerk(x, lip, fps: float) -> float:
+    if x.shape[0] < 4:
+        return 0.0
+    j = np.diff(x[:, lip], n=3, axis=0) * fps**3
+    return float(np.linalg.norm(j, axis=2).mean())
+
+
+def sequence_metrics(pred, gt, template, lip, upper, fps) -> dict[str, float]:
+    return {"mve": mve(pred, gt), "lve": lve(pred, gt, lip), "ufve": ufve(pred, gt, upper),
+            "fdd": fdd(pred, gt, template, upper), "lip_jerk": lip_jerk(pred, lip, fps),
+            "gt_lip_jerk": lip_jerk(gt, lip, fps)}
+
+
+def aggregate(per_sequence: list[dict[str, float]]) -> dict[str, float]:
+    """Means over sequences; FDD as mean |FDD| plus the signed mean."""
+    if not per_sequence:
+        raise ValueError("no sequences to aggregate")
+    out = {k: float(np.mean([m[k] for m in per_sequence])) for k in per_sequence[0] if k != "fdd"}
+    out["fdd"] = float(np.mean([abs(m["fdd"]) for m in per_sequence]))
+    out["fdd_signed"] = float(np.mean([m["fdd"] for m in per_sequence]))
+    out["sequences"] = len(per_sequence)
+    return out

@@ -1,0 +1,103 @@
+"""3DFacePolicy: perception (audio encoder + state encoder + GRU) and decision (conditional U-Net
+denoiser), with the training losses L = 1 L_diff + 2 L_rec + 0.5 L_vel (+ an auxiliary viseme loss).
+
+The denoiser predicts noise (epsilon-prediction), but parametrised through the clean sample:
+the U-Net outputs clean actions x0_hat and eps_hat = (a_t - sqrt(abar_t) x0_hat) / sqrt(1 - abar_t).
+Why: the U-Net squeezes 8082 action channels through a 64-wide projection, so it could never
+output the part of the noise outside the (low-dimensional) space that real face motion spans;
+written this way that part of eps_hat is exact by construction, and DDIM removes all the noise.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from . import actions as A
+from .config import ModelConfig
+from .diffusion import alphas_cumprod
+from .encoders import Perception, make_audio_encoder
+from .unet import ConditionalUnet1D
+
+LOSS_WEIGHTS = {"diff": 1.0, "rec": 2.0, "vel": 0.5}
+MIN_SNR_GAMMA = 5.0
+
+
+class FacePolicy(nn.Module):
+    def __init__(self, cfg: ModelConfig, template: np.ndarray | torch.Tensor):
+        super().__init__()
+        template = torch.as_tensor(np.asarray(template, np.float32))
+        if template.shape != (cfg.n_vertices, 3):
+            raise ValueError(f"template has shape {tuple(template.shape)}, config expects ({cfg.n_vertices}, 3)")
+        self.cfg = cfg
+        self.register_buffer("template", template)
+        self.register_buffer("acp", torch.tensor(alphas_cumprod(cfg.train_timesteps), dtype=torch.float32))
+        self.audio_encoder = make_audio_encoder(cfg)
+        self.perception = Perception(cfg, template)
+        self.denoiser = ConditionalUnet1D(cfg)
+        self.viseme_head = nn.Linear(cfg.audio_dim, cfg.n_visemes)
+
+    # --- the three exported graphs -----------------------------------------------------------
+    def encode_audio(self, audio: torch.Tensor) -> torch.Tensor:
+        return self.audio_encoder(audio)
+
+    def observe(self, states: torch.Tensor, audio_features: torch.Tensor) -> torch.Tensor:
+        return self.perception(states, audio_features)
+
+    def predict_clean(self, noisy: torch.Tensor, step: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        return self.denoiser(noisy, step, obs)
+
+    def predict_noise(self, noisy: torch.Tensor, step: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        a = self.acp[step].view(-1, 1, 1)
+        x0 = self.denoiser(noisy, step, obs)
+        return (noisy - a.sqrt() * x0) / (1 - a).sqrt()
+
+    # --- training ------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, torch.Tensor], viseme_weight: float = 0.0) -> dict[str, torch.Tensor]:
+        """The losses: forward() is what DistributedDataParallel wraps."""
+        return self.losses(batch, viseme_weight)
+
+    def losses(self, batch: dict[str, torch.Tensor], viseme_weight: float = 0.0,
+               generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """batch: audio (B, W), states (B, N_obs, V, 3) observed history, start (B, V, 3) = x^{n_0},
+        targets (B, H, V, 3) = x^{n_0+1..n_0+H}, actions (B, H, V*3), visemes (B, H) (-1 = unknown)."""
+        cfg = self.cfg
+        b = batch["audio"].shape[0]
+        feats = self.encode_audio(batch["audio"])
+        obs = self.observe(batch["states"], feats)
+        a0 = batch["actions"]
+        t = torch.randint(0, cfg.train_timesteps, (b,), device=a0.device, generator=generator)
+        noise = torch.randn(a0.shape, device=a0.device, generator=generator)
+        acp = self.acp[t].view(-1, 1, 1)
+        noisy = acp.sqrt() * a0 + (1 - acp).sqrt() * noise
+        x0_hat = self.predict_clean(noisy, t, obs)
+        eps_hat = (noisy - acp.sqrt() * x0_hat) / (1 - acp).sqrt()
+        # Min-SNR weighting (Hang et al., 2023) keeps the nearly-clean timesteps from dominating.
+        snr = (acp / (1 - acp)).view(-1)
+        weight = torch.clamp(snr, max=MIN_SNR_GAMMA) / snr
+        l_diff = (weight * ((eps_hat - noise) ** 2).mean(dim=(1, 2))).mean()
+
+        # Vertices from the predicted clean actions, accumulated from the true x^{n_0};
+        # errors measured in units of 1/eps metres so that the loss weights mean what they say.
+        pred = A.accumulate_torch(batch["start"], x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3),
+                                  self.template, cfg.eps, cfg.beta, cfg.leak)
+        target = batch["targets"]
+        l_rec = (((pred - target) * cfg.eps) ** 2).mean()
+        prev_pred = torch.cat([batch["start"].unsqueeze(1), pred[:, :-1]], dim=1)
+        prev_true = torch.cat([batch["start"].unsqueeze(1), target[:, :-1]], dim=1)
+        l_vel = ((((pred - prev_pred) - (target - prev_true)) * cfg.eps) ** 2).mean()
+
+        out = {"diff": l_diff, "rec": l_rec, "vel": l_vel}
+        total = sum(LOSS_WEIGHTS[k] * v for k, v in out.items())
+        visemes = batch.get("visemes")
+        if visemes is not None and (visemes >= 0).any():
+            logits = self.viseme_head(feats)
+            out["viseme"] = F.cross_entropy(logits.reshape(-1, cfg.n_visemes), visemes.reshape(-1), ignore_index=-1)
+            total = total + viseme_weight * out["viseme"]
+        out["total"] = total
+        return out
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

@@ -1,0 +1,309 @@
+"""`facepolicy train`: train a 3DFacePolicy model, in one readable script.
+
+    facepolicy train --data data/corpus-default --out runs/default --minutes 50
+
+AdamW with cosine decay lr -> lr_min after a short warmup, EMA weights (exported), resumable
+checkpoints (runs/<name>/last.pt; `--resume` continues it), a metrics log (metrics.jsonl), a
+loss-curve plot (loss.png), seeds. A non-finite loss stops the run and keeps the last good
+checkpoint. A GPU is used when there is one. Multi-GPU / multi-process:
+
+    torchrun --nproc_per_node 2 -m facepolicy.cli train ...   (DistributedDataParallel;
+                                                               NCCL on GPUs, gloo on CPU)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import queue
+import threading
+import time
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset folder (generated corpus, VOCASET or BIWI layout)")
+    p.add_argument("--out", required=True, help="run folder for checkpoints and logs, e.g. runs/default")
+    p.add_argument("--config", default=None, help="JSON file of model config overrides (see policy/config.py)")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    p.add_argument("--steps", type=int, default=20000, help="planned optimiser steps (the lr schedule spans them)")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="training-time budget: the lr schedule runs on elapsed training time instead of steps, "
+                        "so a slower or busier machine trains fewer steps but still finishes on time")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--lr-min", type=float, default=1e-6)
+    p.add_argument("--warmup", type=int, default=100)
+    p.add_argument("--weight-decay", type=float, default=1e-6)
+    p.add_argument("--ema-decay", type=float, default=0.999)
+    p.add_argument("--viseme-weight", type=float, default=0.5, help="weight of the auxiliary viseme loss (0 = off)")
+    p.add_argument("--augment", type=float, default=0.8, help="probability that a drawn sequence is augmented")
+    p.add_argument("--state-noise", type=float, default=0.2,
+                   help="perturb observed states by up to this fraction of another example's offset")
+    p.add_argument("--pool", type=int, default=96, help="sequences held in memory for drawing windows")
+    p.add_argument("--refresh", type=int, default=4, help="pool sequences replaced per step")
+    p.add_argument("--val-every", type=int, default=250)
+    p.add_argument("--ckpt-every", type=int, default=250)
+    p.add_argument("--log-every", type=int, default=25)
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 leaves a core to the data thread)")
+    p.add_argument("--stop-after", type=int, default=None,
+                   help="leave after this many steps in this process, checkpointed (continue with --resume)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda")
+
+
+class NonFiniteLoss(RuntimeError):
+    pass
+
+
+def lr_at(step: int, progress: float, lr: float, lr_min: float, warmup: int) -> float:
+    """Linear warmup over `warmup` steps, then cosine from lr to lr_min as progress goes 0 -> 1."""
+    if step < warmup:
+        return lr * (step + 1) / warmup
+    return lr_min + 0.5 * (lr - lr_min) * (1 + math.cos(math.pi * min(1.0, max(0.0, progress))))
+
+
+def run(args) -> int:
+    # Spinning OpenMP threads collapse when another process shares the cores (measured: 0.5 s ->
+    # 8.4 s per training step on 2 busy cores); passive waiting costs nothing when the cores are free.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from ..datasets import open_dataset
+
+    return train(open_dataset(args.data), args)
+
+
+def train(ds, args) -> int:
+    """The training loop on an opened FaceDataset (run() opens args.data)."""
+    import numpy as np
+    import torch
+    import torch.distributed as dist
+    from tqdm import tqdm
+
+    from ..datasets import augment
+    from .batches import SequencePool
+    from .checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
+    from .config import ModelConfig
+    from .model import FacePolicy, count_parameters
+
+    # --- processes and devices --------------------------------------------------------------
+    ddp = "WORLD_SIZE" in os.environ  # set by torchrun, also for a single process
+    rank = int(os.environ.get("RANK", "0"))
+    if args.device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    else:
+        device = args.device
+    if ddp:
+        dist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
+        if device == "cuda":
+            local = int(os.environ.get("LOCAL_RANK", "0"))
+            torch.cuda.set_device(local)
+            device = f"cuda:{local}"
+    main_process = rank == 0
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed + rank)
+    rng = np.random.default_rng(args.seed + 1000 * rank)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = json.loads(Path(args.config).read_text()) if args.config else {}
+    cfg = ModelConfig.from_dict({**ModelConfig(n_vertices=len(ds.template), fps=float(ds.fps),
+                                               sample_rate=int(ds.sample_rate)).to_dict(), **overrides})
+    template = np.asarray(ds.template, np.float32)
+    train_ids, val_ids = ds.ids("train"), ds.ids("val")
+    if not train_ids:
+        raise SystemExit(f"{args.data}: the train split is empty")
+
+    model = FacePolicy(cfg, template).to(device)
+    ema = FacePolicy(cfg, template).to(device)
+    ema.load_state_dict(model.state_dict())
+    ema.requires_grad_(False)
+    decay_params = [p for n, p in model.named_parameters() if p.dim() >= 2]
+    other_params = [p for n, p in model.named_parameters() if p.dim() < 2]
+    opt = torch.optim.AdamW([{"params": decay_params, "weight_decay": args.weight_decay},
+                             {"params": other_params, "weight_decay": 0.0}], lr=args.lr, betas=(0.95, 0.999))
+    step, total_steps, best_val = 0, args.steps, float("inf")
+    budget_s = args.minutes * 60 if args.minutes else None
+    trained_s = 0.0  # training time so far, across resumptions
+    last = out / "last.pt"
+    if args.resume:
+        state = read_checkpoint(last)
+        check_config(last, ModelConfig.from_dict(state["config"]), cfg)
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["optimizer"])
+        step, total_steps = state["step"], state["total_steps"]
+        budget_s, trained_s = state.get("budget_s"), state.get("trained_s", 0.0)
+        best_val = state.get("best_val", best_val)
+        if "numpy_rng" in state:
+            rng.bit_generator.state = state["numpy_rng"]
+        print(f"resumed {last} at step {step}/{total_steps}")
+    elif last.exists():
+        raise CheckpointError(f"{last} exists: pass --resume to continue that run, or choose another --out")
+    # find_unused_parameters: the viseme head sits idle on datasets without viseme labels.
+    net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True) if ddp else model
+
+    if main_process:
+        (out / "config.json").write_text(json.dumps({"model": cfg.to_dict(), "train": vars(args)}, indent=1) + "\n")
+        print(f"model: {count_parameters(model) / 1e6:.2f} M parameters; train {len(train_ids)} / val {len(val_ids)} sequences; "
+              f"device {device}{' x%d (DDP)' % dist.get_world_size() if ddp else ''}")
+
+    # --- data: a background thread keeps a queue of ready batches ---------------------------------
+    def load(seq_id, r):
+        seq = ds[seq_id]
+        return augment(seq, r) if r.random() < args.augment else seq
+
+    pool = SequencePool(load, train_ids, args.pool, rng)
+    batches: queue.Queue = queue.Queue(maxsize=4)
+    stop = threading.Event()
+
+    def producer():
+        while not stop.is_set():
+            try:
+                pool.refresh(args.refresh)
+                batches.put(pool.batch(cfg, template, args.batch_size))
+            except Exception as exc:  # surface data errors in the training loop
+                batches.put(exc)
+                return
+
+    threading.Thread(target=producer, daemon=True).start()
+
+    def to_device(batch):
+        return {k: torch.from_numpy(v).to(device) for k, v in batch.items()}
+
+    # A fixed validation set: same windows and diffusion noise every time, so the curve is comparable.
+    val_batches = []
+    if val_ids:
+        vpool = SequencePool(lambda i, r: ds[i], val_ids, min(64, 4 * len(val_ids)), np.random.default_rng(12345))
+        val_batches = [vpool.batch(cfg, template, args.batch_size) for _ in range(4)]
+
+    def validate(m) -> dict:
+        m.eval()
+        g = torch.Generator(device=device).manual_seed(777)
+        sums: dict[str, float] = {}
+        with torch.no_grad():
+            for vb in val_batches:
+                for k, v in m.losses(to_device(vb), args.viseme_weight, generator=g).items():
+                    sums[k] = sums.get(k, 0.0) + float(v) / len(val_batches)
+        m.train()
+        return sums
+
+    def save(path: Path):
+        save_checkpoint(path, {"config": cfg.to_dict(), "model": model.state_dict(), "ema": ema.state_dict(),
+                               "optimizer": opt.state_dict(), "step": step, "total_steps": total_steps,
+                               "budget_s": budget_s, "trained_s": trained_s,
+                               "best_val": best_val, "numpy_rng": rng.bit_generator.state, "train_args": vars(args)})
+
+    def plot():
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for kind, style in (("train", "-"), ("val", "o-")):
+            r = [x for x in rows if x["kind"] == kind]
+            for key in ("total", "diff", "rec", "vel", "viseme"):
+                pts = [(x["step"], x[key]) for x in r if key in x]
+                if pts:
+                    ax.plot(*zip(*pts), style, label=f"{kind} {key}", markersize=3, linewidth=1)
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.legend(fontsize=7, ncol=2)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        tmp = out / "loss.tmp.png"
+        fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        os.replace(tmp, out / "loss.png")
+
+    def log(row: dict):
+        with open(out / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    # --- the loop --------------------------------------------------------------------------------
+    model.train()
+    t_start = time.time()
+    running: dict[str, float] = {}
+    steps_here = 0
+    if main_process and val_batches and step == 0:
+        log({"kind": "val", "step": 0, **validate(ema)})
+    def finished() -> bool:
+        done = torch.tensor([trained_s >= budget_s if budget_s else step >= total_steps], dtype=torch.int32)
+        if ddp:  # rank 0's clock decides for everyone, or the ranks would disagree and hang
+            dist.broadcast(done, 0)
+        return bool(done.item())
+
+    def progress() -> float:
+        if budget_s:
+            return trained_s / budget_s
+        return (step - args.warmup) / max(1, total_steps - args.warmup)
+
+    bar = tqdm(total=None if budget_s else total_steps, initial=step, disable=not main_process, dynamic_ncols=True)
+    t_last = time.time()
+    try:
+        while not finished():
+            item = batches.get()
+            if isinstance(item, Exception):
+                raise item
+            batch = to_device(item)
+            if args.state_noise > 0:
+                # Closed loop, the observed states are the model's own: teach it not to trust them blindly.
+                offs = batch["states"] - model.template
+                u = torch.rand(offs.shape[0], 1, 1, 1, device=device) * args.state_noise
+                batch["states"] = batch["states"] + u * offs.roll(1, dims=0)
+            lr = lr_at(step, progress(), args.lr, args.lr_min, args.warmup)
+            for group in opt.param_groups:
+                group["lr"] = lr
+            losses = net(batch, args.viseme_weight)
+            if not torch.isfinite(losses["total"]):
+                raise NonFiniteLoss(f"non-finite loss at step {step} ({ {k: v.item() for k, v in losses.items()} })")
+            opt.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            decay = min(args.ema_decay, (1 + step) / (10 + step))
+            with torch.no_grad():
+                for pe, pm in zip(ema.parameters(), model.parameters()):
+                    pe.lerp_(pm, 1 - decay)
+                for be, bm in zip(ema.buffers(), model.buffers()):
+                    be.copy_(bm)
+            step += 1
+            steps_here += 1
+            for k, v in losses.items():
+                running[k] = running.get(k, 0.0) + v.item()
+            bar.update(1)
+            now = time.time()
+            trained_s += now - t_last
+            t_last = now
+            last_step = finished()
+            if main_process and step % args.log_every == 0:
+                row = {"kind": "train", "step": step, "lr": lr, "trained_s": round(trained_s, 1),
+                       **{k: v / args.log_every for k, v in running.items()}}
+                running = {}
+                log(row)
+                bar.set_postfix(loss=f"{row['total']:.4f}", lr=f"{lr:.2e}")
+            if main_process and (step % args.val_every == 0 or last_step) and val_batches:
+                v = validate(ema)
+                log({"kind": "val", "step": step, **v})
+                best_val = min(best_val, v["total"])
+                plot()
+            leaving = args.stop_after is not None and steps_here >= args.stop_after
+            if main_process and (step % args.ckpt_every == 0 or last_step or leaving):
+                save(last)
+            if leaving:
+                break
+            t_last = time.time()  # validation and checkpoint time is not training time
+    except NonFiniteLoss as exc:
+        stop.set()
+        print(f"\nstopping: {exc}; the last good checkpoint is {last if last.exists() else '(none yet)'}")
+        return 1
+    finally:
+        stop.set()
+        bar.close()
+        if ddp:
+            dist.destroy_process_group()
+    if main_process:
+        print(f"done: {step} steps in {(time.time() - t_start) / 60:.1f} min; checkpoint {last}")
+    return 0

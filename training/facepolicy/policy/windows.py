@@ -1,0 +1,71 @@
+"""The one indexing convention of a policy step, used by training, evaluation, the reference
+streaming loop and (through the manifest) the browser.
+
+Frame n is the face at time n / fps; x^0 is the neutral template, and so is every x^n with n < 0.
+Action a^n moves x^n to x^{n+1} and belongs to the audio around time (n + 1/2) / fps.
+
+A policy step at current frame c (c = 0, N_act, 2 N_act, ...) knows x^{c-N_obs+1} .. x^c:
+  - horizon frames  n_h = c - (N_obs - 1) + h,  h = 0 .. H-1   (actions a^{n_0} .. a^{n_{H-1}})
+  - it observes     the states x^{n_0} .. x^{c}   (h = 0 .. N_obs-1)
+  - it executes     h = N_obs-1 .. N_obs-1+N_act-1, i.e. a^c .. a^{c+N_act-1}, emitting
+                    x^{c+1} .. x^{c+N_act}
+  - audio           samples [s0, s0 + W) with s0 = round(n_0 * sr / fps) - audio_left and
+                    W = audio_window; samples outside the input are zeros
+Horizon frame h's audio feature is centred at window sample audio_left + (h + 1/2) * sr / fps.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import ModelConfig
+
+
+def first_horizon_frame(cfg: ModelConfig, c: int) -> int:
+    return c - (cfg.n_obs - 1)
+
+
+def audio_window_start(cfg: ModelConfig, c: int) -> int:
+    # Python's round() rounds halves to even; floor(x + 0.5) is what every runtime can reproduce.
+    return math.floor(first_horizon_frame(cfg, c) * cfg.samples_per_frame + 0.5) - cfg.audio_left
+
+
+def audio_window(cfg: ModelConfig, audio: np.ndarray, c: int) -> np.ndarray:
+    """The step's audio samples, zero outside [0, len(audio))."""
+    start = audio_window_start(cfg, c)
+    out = np.zeros(cfg.audio_window, np.float32)
+    lo, hi = max(start, 0), min(start + cfg.audio_window, len(audio))
+    if hi > lo:
+        out[lo - start:hi - start] = audio[lo:hi]
+    return out
+
+
+def frames_for_samples(cfg: ModelConfig, n_samples: int) -> int:
+    """Output frames for an input of n_samples: x^0 .. x^{T-1} with T = ceil(n * fps / sr)."""
+    return max(1, math.ceil(n_samples * cfg.fps / cfg.sample_rate - 1e-9))
+
+
+def policy_steps(cfg: ModelConfig, n_frames: int) -> int:
+    """Steps needed so that x^1 .. x^{n_frames-1} are all emitted."""
+    return math.ceil((n_frames - 1) / cfg.n_act) if n_frames > 1 else 0
+
+
+def samples_needed(cfg: ModelConfig, c: int) -> int:
+    """Input samples that must have arrived before the step at frame c can run (streaming)."""
+    return audio_window_start(cfg, c) + cfg.audio_window
+
+
+def feature_positions(cfg: ModelConfig) -> np.ndarray:
+    """Where each horizon frame's feature is centred, in samples from the window start."""
+    return cfg.audio_left + (np.arange(cfg.horizon) + 0.5) * cfg.samples_per_frame
+
+
+def padded_states(vertices: np.ndarray, template: np.ndarray, first: int, count: int) -> np.ndarray:
+    """States x^first .. x^{first+count-1}: the template before frame 0, the last frame after the end.
+    (x^0 itself is the sequence's frame 0 in training; at run time it is the template.)"""
+    t = vertices.shape[0]
+    idx = np.arange(first, first + count)
+    out = vertices[np.clip(idx, 0, t - 1)].copy()
+    out[idx < 0] = template
+    return out

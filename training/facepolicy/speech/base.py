@@ -1,0 +1,96 @@
+"""What every speech engine returns, and how a missing engine is reported."""
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+
+import numpy as np
+
+Phones = list[tuple[float, float, str]]  # (start_s, end_s, IPA phone); "" is silence
+
+
+class EngineUnavailable(RuntimeError):
+    """An engine or voice is not installed; the message names the Debian/PyPI package."""
+
+
+class SynthesisError(RuntimeError):
+    """The engine ran but its output was unusable (no audio, no timings, timings past the audio)."""
+
+
+@dataclass(frozen=True)
+class Voice:
+    engine: str  # 'espeak' | 'mbrola' | 'flite' | 'festival'
+    name: str  # engine-specific voice name, e.g. 'en-us+m3', 'us1', 'slt', 'kal_diphone'
+    language: str  # BCP-47-ish: 'en-us', 'en-gb', 'de', ...
+    person: str  # the recorded/modelled human behind it: voices of one person share a split
+    params: tuple[tuple[str, float], ...] = ()  # engine settings: rate, pitch, range
+
+    @property
+    def id(self) -> str:
+        return f"{self.engine}-{self.name}".replace("+", "-").replace("/", "-")
+
+    def param(self, key: str, default: float) -> float:
+        return dict(self.params).get(key, default)
+
+
+@dataclass
+class Speech:
+    audio: np.ndarray  # float32 mono, native rate of the engine
+    sample_rate: int
+    phones: Phones
+    voice: Voice
+    text: str
+    notes: dict = field(default_factory=dict)
+
+    def check(self) -> "Speech":
+        dur = len(self.audio) / self.sample_rate
+        if len(self.audio) == 0 or not np.all(np.isfinite(self.audio)):
+            raise SynthesisError(f"{self.voice.id}: empty or non-finite audio for {self.text!r}")
+        if not self.phones:
+            raise SynthesisError(f"{self.voice.id}: no phone timings for {self.text!r}")
+        prev = 0.0
+        for s, e, p in self.phones:
+            if e < s or s < prev - 1e-6:
+                raise SynthesisError(f"{self.voice.id}: phone timings out of order at {p!r} ({s:.3f}-{e:.3f}s)")
+            prev = e
+        if self.phones[-1][1] > dur + 0.05:
+            raise SynthesisError(f"{self.voice.id}: phones end at {self.phones[-1][1]:.3f}s, audio at {dur:.3f}s")
+        return self
+
+
+def require_program(program: str, package: str) -> str:
+    path = shutil.which(program)
+    if path is None:
+        raise EngineUnavailable(f"'{program}' not found: install the Debian package {package} (scripts/install-system.sh)")
+    return path
+
+
+def pcm16_to_float(data: np.ndarray) -> np.ndarray:
+    return (data.astype(np.float32) / 32768.0).astype(np.float32)
+
+
+def fill_gaps(phones: Phones, end: float) -> Phones:
+    """Make the phone list cover [0, end] without holes: leading/trailing/inner gaps become silence.
+    Engines' last segment may overrun the audio they wrote by a few frames: clip up to 0.25 s."""
+    if phones and phones[-1][1] > end + 0.25:
+        raise SynthesisError(f"phone timings end at {phones[-1][1]:.3f}s but the audio ends at {end:.3f}s")
+    phones = [(min(s, end), min(e, end), p) for s, e, p in phones]
+    out: Phones = []
+    t = 0.0
+    for s, e, p in phones:
+        if s > t + 1e-4:
+            out.append((t, s, ""))
+        s = max(s, t)
+        if e > s:
+            out.append((s, e, p))
+            t = e
+    if end > t + 1e-4:
+        out.append((t, end, ""))
+    # Adjacent silences are one pause.
+    merged: Phones = []
+    for seg in out:
+        if merged and seg[2] == "" and merged[-1][2] == "":
+            merged[-1] = (merged[-1][0], seg[1], "")
+        else:
+            merged.append(seg)
+    return merged

@@ -1,0 +1,48 @@
+"""Every engine's phone symbols mapped to IPA, the one phone alphabet the corpus stores.
+Silence is the empty string."""
+from __future__ import annotations
+
+SILENCE = ""
+
+# CMU/ARPAbet as flite and festival's US voices print it (lowercase, no stress digits).
+ARPABET_TO_IPA = {
+    "pau": "", "h#": "", "sil": "", "#": "", "brth": "",
+    "aa": "ɑ", "ae": "æ", "ah": "ʌ", "ao": "ɔ", "aw": "aʊ", "ax": "ə", "axr": "ɚ", "ay": "aɪ",
+    "eh": "ɛ", "er": "ɝ", "ey": "eɪ", "ih": "ɪ", "ix": "ɨ", "iy": "i", "ow": "oʊ", "oy": "ɔɪ",
+    "uh": "ʊ", "uw": "u", "ux": "ʉ",
+    "b": "b", "ch": "tʃ", "d": "d", "dh": "ð", "dx": "ɾ", "el": "l̩", "em": "m̩", "en": "n̩",
+    "f": "f", "g": "ɡ", "hh": "h", "h": "h", "jh": "dʒ", "k": "k", "l": "l", "m": "m", "n": "n",
+    "ng": "ŋ", "nx": "ɾ̃", "p": "p", "q": "ʔ", "r": "ɹ", "s": "s", "sh": "ʃ", "t": "t", "th": "θ",
+    "v": "v", "w": "w", "wh": "ʍ", "y": "j", "z": "z", "zh": "ʒ",
+}
+
+# British festival voices (kal is US, but the mrpa set appears in some festival lexicons).
+MRPA_EXTRA = {"@": "ə", "@@": "ɜ", "uu": "u", "ii": "i", "oo": "ɔ", "o": "ɒ", "a": "æ", "e": "ɛ",
+              "i": "ɪ", "u": "ʊ", "uh": "ʌ", "ai": "aɪ", "ei": "eɪ", "oi": "ɔɪ", "ou": "əʊ",
+              "au": "aʊ", "i@": "ɪə", "e@": "ɛə", "u@": "ʊə", "j": "j", "y": "j"}
+
+# SAMPA as the MBROLA en1/us1/us2/us3 databases name their phones (via espeak-ng's mb voices).
+SAMPA_TO_IPA = {
+    "_": "", "#": "",
+    "p": "p", "b": "b", "t": "t", "d": "d", "k": "k", "g": "ɡ", "p_h": "pʰ", "t_h": "tʰ", "k_h": "kʰ",
+    "tS": "tʃ", "dZ": "dʒ", "f": "f", "v": "v", "T": "θ", "D": "ð", "s": "s", "z": "z", "S": "ʃ",
+    "Z": "ʒ", "h": "h", "m": "m", "n": "n", "N": "ŋ", "l": "l", "5": "ɫ", "r": "ɹ", "R": "ɹ",
+    "w": "w", "j": "j", "?": "ʔ", "4": "ɾ", "m=": "m̩", "n=": "n̩", "l=": "l̩", "r=": "ɚ",
+    "i": "i", "i:": "iː", "I": "ɪ", "e": "ɛ", "E": "ɛ", "{": "æ", "A": "ɑ", "A:": "ɑː", "Q": "ɒ",
+    "O": "ɔ", "O:": "ɔː", "O2": "ɔ", "o": "o", "U": "ʊ", "u": "u", "u:": "uː", "V": "ʌ", "@": "ə",
+    "3": "ɜ", "3:": "ɜː", "3`": "ɝ", "@`": "ɚ", "6": "ɐ",
+    "EI": "eɪ", "eI": "eɪ", "AI": "aɪ", "aI": "aɪ", "OI": "ɔɪ", "aU": "aʊ", "@U": "əʊ", "oU": "oʊ",
+    "I@": "ɪə", "e@": "ɛə", "E@": "ɛə", "U@": "ʊə",
+}
+
+
+class UnknownPhone(ValueError):
+    pass
+
+
+def to_ipa(symbol: str, table: dict[str, str], engine: str) -> str:
+    try:
+        return table[symbol]
+    except KeyError:
+        raise UnknownPhone(f"{engine}: phone symbol {symbol!r} has no IPA mapping in facepolicy/speech/phones.py; "
+                           "add it to the engine's table") from None

@@ -1,0 +1,264 @@
+/**
+ * The inference worker: owns onnxruntime-web and the streaming policy loop. WebGPU first, WASM
+ * (SIMD, threads when the page is cross-origin isolated) as the fallback, also when WebGPU fails
+ * later: the face's state lives in the PolicyStream, not in the sessions, so a switch loses nothing.
+ */
+import { FacePolicyError, toFacePolicyError } from '../src/errors';
+import type { Manifest } from '../src/model/manifest';
+import { AudioStream, gaussianNoise, PolicyStream } from '../src/policy/stream';
+import { OrtGraphs, type Ort } from './ort-graphs';
+import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from './protocol';
+
+interface WorkerScope {
+  name: string;
+  crossOriginIsolated: boolean;
+  navigator: Navigator;
+  onmessage: ((e: MessageEvent<ToWorker>) => void) | null;
+  postMessage(msg: FromWorker, transfer?: Transferable[]): void;
+}
+const scope = self as unknown as WorkerScope;
+
+// With threads, onnxruntime-web starts its pthread workers from this same module; those must be
+// left to Emscripten's own message handling, or they wait forever for a reply we never send.
+if (!scope.name?.startsWith('em-pthread')) {
+  scope.onmessage = (e) => void handle(e.data);
+}
+
+let manifest: Manifest | undefined;
+let buffers: Extract<ToWorker, { type: 'init' }>['graphs'] | undefined;
+let template: Float32Array | undefined;
+let graphs: OrtGraphs | undefined;
+let info: BackendInfo | undefined;
+let wasmThreads = 1;
+let gpuDevice: GPUDevice | undefined;
+let gpuLost: string | undefined;
+
+interface Stream { id: number; loop: PolicyStream; audio: AudioStream; ended: boolean }
+let stream: Stream | undefined;
+let busy = false;
+
+const post = (msg: FromWorker, transfer: Transferable[] = []) => scope.postMessage(msg, transfer);
+
+async function handle(msg: ToWorker): Promise<void> {
+  try {
+    switch (msg.type) {
+      case 'init':
+        await init(msg);
+        break;
+      case 'start': {
+        if (!manifest || !graphs || !template) throw new FacePolicyError('model-load-failed', 'start before the model was loaded');
+        const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed));
+        loop.ddimSteps = msg.ddimSteps;
+        stream = { id: msg.stream, loop, audio: new AudioStream(), ended: false };
+        break;
+      }
+      case 'audio':
+        if (stream?.id === msg.stream) { stream.audio.append(msg.samples); void pump(); }
+        break;
+      case 'end':
+        if (stream?.id === msg.stream) { stream.ended = true; void pump(); }
+        break;
+      case 'stop':
+        if (stream?.id === msg.stream) stream = undefined;
+        break;
+      case 'config':
+        if (!manifest?.scheduler.timesteps[String(msg.ddimSteps)]) {
+          throw new FacePolicyError('inference-failed', `this model supports DDIM step counts ${Object.keys(manifest?.scheduler.timesteps ?? {}).join(', ')}, not ${msg.ddimSteps}`);
+        }
+        if (stream) stream.loop.ddimSteps = msg.ddimSteps;
+        break;
+      case 'selftest':
+        try {
+          post({ type: 'selftest', id: msg.id, result: await exclusive(() => selfTest(msg.golden)) });
+        } catch (e) {
+          post({ type: 'selftest', id: msg.id, result: { passed: false, error: (e as Error).message, maxError: NaN, tolerance: msg.golden.tolerance, backend: info!, ms: 0 } });
+        }
+        break;
+      case 'lose-gpu-device':
+        gpuDevice?.destroy();
+        break;
+    }
+  } catch (e) {
+    const err = toFacePolicyError(e, 'inference-failed', 'The inference worker failed');
+    post({ type: 'error', code: err.code, message: err.message, fatal: msg.type === 'init' });
+  }
+}
+
+async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
+  manifest = msg.manifest;
+  buffers = msg.graphs;
+  template = msg.template;
+  const cores = scope.navigator.hardwareConcurrency || 1;
+  // Threads need SharedArrayBuffer, i.e. cross-origin isolation; without it ORT would silently use 1.
+  wasmThreads = scope.crossOriginIsolated ? (msg.threads > 0 ? msg.threads : Math.min(4, cores)) : 1;
+  let reason: string | undefined;
+  if (msg.backend !== 'wasm') {
+    try {
+      graphs = await createWebGpu();
+      info = { backend: 'webgpu', threads: 1, adapter: info?.adapter };
+    } catch (e) {
+      reason = (e as Error).message;
+    }
+  } else {
+    reason = 'WASM was requested';
+  }
+  if (!graphs) {
+    graphs = await createWasm();
+    info = { backend: 'wasm', threads: wasmThreads, fallbackReason: reason };
+  }
+  post({ type: 'ready', info: info! });
+}
+
+async function createWebGpu(): Promise<OrtGraphs> {
+  const gpu = scope.navigator.gpu;
+  if (!gpu) throw new Error('this browser has no WebGPU');
+  const adapter = await gpu.requestAdapter({ powerPreference: 'high-performance' });
+  if (!adapter) throw new Error('no WebGPU adapter is available');
+  const ort = (await import('onnxruntime-web/webgpu')) as unknown as Ort;
+  ort.env.logLevel = 'error';
+  ort.env.wasm.numThreads = 1;
+  const device = await adapter.requestDevice({
+    requiredLimits: {
+      maxBufferSize: adapter.limits.maxBufferSize,
+      maxStorageBufferBindingSize: adapter.limits.maxStorageBufferBindingSize,
+      maxComputeWorkgroupStorageSize: adapter.limits.maxComputeWorkgroupStorageSize,
+    },
+  });
+  ort.env.webgpu.device = device;
+  gpuDevice = device;
+  gpuLost = undefined;
+  void device.lost.then((l) => { if (gpuDevice === device) gpuLost = `the WebGPU device was lost (${l.reason}${l.message ? `: ${l.message}` : ''})`; });
+  const g = await OrtGraphs.create(ort, manifest!, buffers!, 'webgpu');
+  try {
+    await warmUp(g); // the first run compiles shaders: failures show up here, not mid-stream
+  } catch (e) {
+    await g.release();
+    throw new Error(`WebGPU failed its first run: ${(e as Error).message}`);
+  }
+  const ai = adapter.info;
+  info = { backend: 'webgpu', threads: 1, adapter: ai ? [ai.vendor, ai.architecture, ai.description].filter(Boolean).join(' ') : undefined };
+  return g;
+}
+
+async function createWasm(): Promise<OrtGraphs> {
+  const ort = (await import('onnxruntime-web/wasm')) as unknown as Ort;
+  ort.env.logLevel = 'error';
+  ort.env.wasm.numThreads = wasmThreads;
+  ort.env.wasm.simd = true;
+  const g = await OrtGraphs.create(ort, manifest!, buffers!, 'wasm');
+  await warmUp(g);
+  return g;
+}
+
+async function warmUp(g: OrtGraphs): Promise<void> {
+  const m = manifest!;
+  const feats = await g.encodeAudio(new Float32Array(m.windows.audio_window));
+  const states = new Float32Array(m.windows.n_obs * template!.length);
+  for (let k = 0; k < m.windows.n_obs; k++) states.set(template!, k * template!.length);
+  const obs = await g.observe(states, feats);
+  await g.predictNoise(new Float32Array(m.windows.horizon * template!.length), m.scheduler.train_timesteps - 1, obs);
+}
+
+/** Drops WebGPU for WASM in the middle of a stream; the PolicyStream keeps the face's state. */
+async function fallBackToWasm(reason: string): Promise<void> {
+  const old = graphs;
+  graphs = await createWasm();
+  info = { backend: 'wasm', threads: wasmThreads, fallbackReason: reason };
+  if (stream) stream.loop.graphs = graphs;
+  gpuDevice = undefined;
+  gpuLost = undefined;
+  void old?.release();
+  post({ type: 'backend', info });
+}
+
+/** Sessions run one call at a time: the stream's steps and a self-test take turns. */
+let lock: Promise<unknown> = Promise.resolve();
+function exclusive<T>(fn: () => Promise<T>): Promise<T> {
+  const run = lock.then(fn, fn);
+  lock = run.catch(() => {});
+  return run;
+}
+
+async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
+  const t0 = performance.now();
+  const run = async () => {
+    const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k]);
+    loop.ddimSteps = g.ddimSteps;
+    const audio = new AudioStream();
+    audio.append(g.audio);
+    let maxError = 0;
+    const size = template!.length;
+    for (let k = 0; k < size; k++) maxError = Math.max(maxError, Math.abs(template![k] - g.frames[k]));
+    while (loop.c < g.nFrames - 1) {
+      const first = loop.c + 1;
+      const frames = await loop.step(audio.window(loop.audioWindowStart(), loop.audioWindow));
+      for (let n = 0; n < loop.nAct && first + n < g.nFrames; n++) {
+        for (let k = 0; k < size; k++) {
+          maxError = Math.max(maxError, Math.abs(frames[n * size + k] - g.frames[(first + n) * size + k]));
+        }
+      }
+    }
+    return maxError;
+  };
+  let maxError: number;
+  try {
+    maxError = await run();
+  } catch (e) {
+    if (info?.backend !== 'webgpu') throw e;
+    await fallBackToWasm(`WebGPU failed while running: ${(e as Error).message}`);
+    maxError = await run();
+  }
+  return { passed: maxError <= g.tolerance, maxError, tolerance: g.tolerance, backend: info!, ms: performance.now() - t0 };
+}
+
+/** Runs every policy step whose audio has arrived, one at a time. */
+function pump(): Promise<void> {
+  if (busy) return Promise.resolve();
+  busy = true;
+  return exclusive(pumpSteps);
+}
+
+async function pumpSteps(): Promise<void> {
+  try {
+    for (;;) {
+      const s = stream;
+      if (!s) break;
+      const { loop, audio } = s;
+      const total = s.ended ? loop.framesForSamples(audio.received) : Infinity;
+      const ready = audio.received >= loop.samplesNeeded() || (s.ended && loop.c < total - 1);
+      if (!ready) {
+        if (s.ended && loop.c >= total - 1) {
+          post({ type: 'done', stream: s.id, frames: total, clampedActions: loop.clampedActions });
+          stream = undefined;
+        }
+        break;
+      }
+      if (gpuLost && info?.backend === 'webgpu') await fallBackToWasm(gpuLost);
+      const window = audio.window(loop.audioWindowStart(), loop.audioWindow);
+      const first = loop.c + 1;
+      const t0 = performance.now();
+      let frames: Float32Array;
+      try {
+        frames = await loop.step(window);
+      } catch (e) {
+        if (info?.backend !== 'webgpu') throw e;
+        // A failed step changes nothing in the loop's state: redo it on WASM.
+        await fallBackToWasm(gpuLost ?? `WebGPU failed while running: ${(e as Error).message}`);
+        frames = await loop.step(window);
+      }
+      const stepMs = performance.now() - t0;
+      if (stream !== s) break; // stopped meanwhile
+      audio.discard(loop.audioWindowStart());
+      post({
+        type: 'frames', stream: s.id, first, vertices: frames, nextSamplesNeeded: loop.samplesNeeded(),
+        stepMs, realTimeFactor: stepMs / ((1000 * loop.nAct) / loop.fps),
+      }, [frames.buffer]);
+    }
+  } catch (e) {
+    const err = toFacePolicyError(e, 'inference-failed', 'A policy step failed');
+    post({ type: 'error', code: err.code, message: err.message, stream: stream?.id, fatal: false });
+    stream = undefined;
+  } finally {
+    busy = false;
+  }
+}

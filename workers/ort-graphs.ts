@@ -1,0 +1,80 @@
+import type * as OrtModule from 'onnxruntime-web';
+import { FacePolicyError } from '../src/errors';
+import { GRAPH_NAMES, TENSORS, type GraphName, type Manifest } from '../src/model/manifest';
+import type { PolicyGraphs } from '../src/policy/stream';
+
+export type Ort = typeof OrtModule;
+export type Backend = 'webgpu' | 'wasm';
+
+/**
+ * The model's three ONNX graphs as onnxruntime-web sessions on one execution provider.
+ * `ort` is whichever build the caller imported (WebGPU, WASM, or Node's for tests).
+ */
+export class OrtGraphs implements PolicyGraphs {
+  private constructor(
+    private readonly ort: Ort,
+    private readonly sessions: Record<GraphName, OrtModule.InferenceSession>,
+    private readonly manifest: Manifest,
+    readonly backend: Backend,
+  ) {}
+
+  static async create(ort: Ort, manifest: Manifest, graphs: Record<GraphName, ArrayBuffer>, backend: Backend): Promise<OrtGraphs> {
+    const options: OrtModule.InferenceSession.SessionOptions = {
+      executionProviders: [backend],
+      graphOptimizationLevel: 'all',
+    };
+    const sessions = {} as Record<GraphName, OrtModule.InferenceSession>;
+    for (const g of GRAPH_NAMES) {
+      try {
+        // Sessions take a copy: the buffers stay usable for a fallback to another backend.
+        sessions[g] = await ort.InferenceSession.create(new Uint8Array(graphs[g].slice(0)), options);
+      } catch (e) {
+        for (const s of Object.values(sessions)) await s.release();
+        throw new FacePolicyError('model-load-failed', `${manifest.graphs[g].file} could not be loaded on ${backend}: ${(e as Error).message}`);
+      }
+      const missing = TENSORS[g].inputs.filter((n) => !sessions[g].inputNames.includes(n));
+      if (missing.length) {
+        throw new FacePolicyError('model-load-failed', `${manifest.graphs[g].file} lacks the inputs ${missing.join(', ')} that the manifest promises`);
+      }
+    }
+    return new OrtGraphs(ort, sessions, manifest, backend);
+  }
+
+  private tensor(data: Float32Array, dims: number[]): OrtModule.Tensor {
+    return new this.ort.Tensor('float32', data, dims);
+  }
+
+  private async run(g: GraphName, feeds: Record<string, OrtModule.Tensor>): Promise<Float32Array> {
+    const out = await this.sessions[g].run(feeds);
+    const t = out[TENSORS[g].outputs[0]];
+    const data = t.data as Float32Array;
+    for (const o of Object.values(out)) if (o !== t) o.dispose();
+    if (!(data instanceof Float32Array)) throw new FacePolicyError('inference-failed', `${g} returned ${t.type}, expected float32`);
+    return data;
+  }
+
+  encodeAudio(window: Float32Array): Promise<Float32Array> {
+    return this.run('audio_encoder', { audio: this.tensor(window, [1, window.length]) });
+  }
+
+  observe(states: Float32Array, features: Float32Array): Promise<Float32Array> {
+    const w = this.manifest.windows;
+    return this.run('perception', {
+      states: this.tensor(states, [1, w.n_obs, this.manifest.vertex_count, 3]),
+      audio_features: this.tensor(features, [1, w.horizon, features.length / w.horizon]),
+    });
+  }
+
+  predictNoise(noisy: Float32Array, timestep: number, observation: Float32Array): Promise<Float32Array> {
+    const H = this.manifest.windows.horizon;
+    return this.run('denoiser', {
+      noisy_actions: this.tensor(noisy, [1, H, noisy.length / H]),
+      timestep: new this.ort.Tensor('int64', BigInt64Array.from([BigInt(timestep)]), [1]),
+      observation: this.tensor(observation, [1, H, observation.length / H]),
+    });
+  }
+
+  async release(): Promise<void> {
+    for (const s of Object.values(this.sessions)) await s.release().catch(() => {});
+  }
+}

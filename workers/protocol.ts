@@ -1,0 +1,89 @@
+/**
+ * Messages between the page and the inference worker. The worker owns onnxruntime-web and the
+ * face's state; the page owns audio, clocks and rendering. Frames travel as transferable
+ * Float32Arrays (n_act frames of vertex_count*3 floats, the driven mesh's local space).
+ */
+import type { FacePolicyErrorCode } from '../src/errors';
+import type { Manifest } from '../src/model/manifest';
+import type { Backend } from './ort-graphs';
+
+export type BackendPreference = 'auto' | Backend;
+
+export type ToWorker =
+  | {
+      type: 'init';
+      manifest: Manifest;
+      graphs: Record<'audio_encoder' | 'perception' | 'denoiser', ArrayBuffer>;
+      /** Rest positions of the driven mesh (vertex_count*3). */
+      template: Float32Array;
+      backend: BackendPreference;
+      /** WASM threads; 0 = choose (needs cross-origin isolation to exceed 1). */
+      threads: number;
+    }
+  /** Starts a new stream from the neutral face; any previous stream is dropped. */
+  | { type: 'start'; stream: number; ddimSteps: number; seed: number }
+  /** Audio at the model's rate, appended to the stream. */
+  | { type: 'audio'; stream: number; samples: Float32Array }
+  /** No more audio: emit the remaining frames (silence after the end). */
+  | { type: 'end'; stream: number }
+  | { type: 'stop'; stream: number }
+  | { type: 'config'; ddimSteps: number }
+  /** Runs the model's golden streaming case on the current backend (a self-test of this browser). */
+  | { type: 'selftest'; id: number; golden: GoldenStream }
+  /** Destroys the WebGPU device, exactly what a lost GPU does to a running session (tests). */
+  | { type: 'lose-gpu-device' };
+
+/** The golden streaming run of a model folder (models/<name>/golden), as the worker needs it. */
+export interface GoldenStream {
+  audio: Float32Array;
+  /** One noise tensor per policy step (horizon * vertex_count * 3). */
+  noises: Float32Array[];
+  /** x^0 .. x^{n_frames-1}, flat. */
+  frames: Float32Array;
+  nFrames: number;
+  ddimSteps: number;
+  /** Largest allowed vertex error, in the template's units. */
+  tolerance: number;
+}
+
+export interface SelfTestResult {
+  passed: boolean;
+  /** Set when the run itself failed. */
+  error?: string;
+  maxError: number;
+  tolerance: number;
+  backend: BackendInfo;
+  ms: number;
+}
+
+export interface BackendInfo {
+  backend: Backend;
+  threads: number;
+  /** Why a preferred backend was not used (or was dropped), when that happened. */
+  fallbackReason?: string;
+  adapter?: string;
+}
+
+export interface StepTiming {
+  /** Wall time of the whole step (encoders + K denoiser calls + inverse + accumulate), ms. */
+  stepMs: number;
+  /** stepMs over the audio duration the step produces. */
+  realTimeFactor: number;
+}
+
+export type FromWorker =
+  | { type: 'ready'; info: BackendInfo }
+  | { type: 'backend'; info: BackendInfo }
+  | ({
+      type: 'frames';
+      stream: number;
+      /** Index of the first frame in `vertices` (x^first ...). */
+      first: number;
+      vertices: Float32Array;
+      /** Input samples the next step waits for (flow control for the feeder). */
+      nextSamplesNeeded: number;
+    } & StepTiming)
+  /** Every frame of an ended stream has been sent. */
+  | { type: 'done'; stream: number; frames: number; clampedActions: number }
+  | { type: 'selftest'; id: number; result: SelfTestResult }
+  | { type: 'error'; code: FacePolicyErrorCode; message: string; stream?: number; fatal: boolean };
