@@ -34,6 +34,7 @@ export default defineConfig({
   webServer: {
     command: `npx vite build --logLevel warn && npx vite preview --port ${PORT} --strictPort --host 127.0.0.1`,
     url: `http://127.0.0.1:${PORT}/`,
+    cwd: import.meta.dirname,
     timeout: 180_000,
     reuseExistingServer: !process.env.CI,
     stdout: 'ignore',

@@ -5,6 +5,7 @@
 import { decodeAudioFile } from './audio/decode';
 import { FacePolicyError, toFacePolicyError } from './errors';
 import { FaceRenderer } from './face/FaceRenderer';
+import type { FaceTemplate } from './face/template';
 import { MouthMeter } from './face/mouth';
 import { InferenceClient } from './inference/client';
 import { loadGoldenStream } from './model/golden';
@@ -52,6 +53,12 @@ let client: InferenceClient | undefined;
 let rest: Float32Array | undefined;
 let meter: MouthMeter | undefined;
 let session: FileSession | MicSession | undefined;
+
+/** The stream driving the face; the renderer draws every display frame only while there is one. */
+function setSession(s: FileSession | MicSession | undefined): void {
+  session = s;
+  renderer.animating = s !== undefined;
+}
 
 function showMessage(kind: 'error' | 'info', text: string, code = ''): void {
   ui.message.hidden = false;
@@ -133,11 +140,34 @@ async function boot(): Promise<void> {
   ui.stepsValue.textContent = ui.steps.value;
   ui.overlay.hidden = true;
   ui.mic.disabled = false;
+  const pose = params.get('pose');
+  if (pose) showPose(template, pose);
   hook.ready = true;
   hook.vertexCount = m.vertex_count;
   hook.fps = m.fps;
   hook.selfTest = async () => client!.selfTest(await loadGoldenStream(model!));
   hook.loseGpuDevice = () => client!.loseGpuDevice();
+}
+
+/**
+ * ?pose=jawOpen:1,mouthSmile_L:0.5 shows the template deformed by its own morph targets, through
+ * the same vertex path the model drives: a check of a template (and of the renderer) without audio.
+ */
+function showPose(template: FaceTemplate, spec: string): void {
+  const v = template.restPositions.slice();
+  for (const part of spec.split(',')) {
+    const [name, w = '1'] = part.split(':');
+    const d = template.targets.get(name);
+    if (!d) {
+      showMessage('error', `The template has no morph target "${name}" (it has ${[...template.targets.keys()].join(', ') || 'none'}).`, 'template-invalid');
+      return;
+    }
+    for (let i = 0; i < v.length; i++) v[i] += Number(w) * d[i];
+  }
+  renderer.setVertices(v);
+  hook.onDisplayed(v);
+  hook.mouthOpening = meter!.opening(v);
+  showMessage('info', `Showing the template's pose ${spec}.`, 'pose');
 }
 
 renderer.onBeforeRender = () => {
@@ -147,12 +177,20 @@ renderer.onBeforeRender = () => {
   const opening = meter.opening(v);
   plot.push(opening * 1000);
   plot.draw();
-  hook.onDisplayed(v, opening, session instanceof FileSession ? session.playbackTime : performance.now() / 1000);
+  hook.onDisplayed(v);
 };
+
+// The face's mouth opening at 30 Hz on the session's clock, whatever the display rate (software
+// rendering in headless test browsers can drop to a few frames a second).
+setInterval(() => {
+  if (!session || !meter) return;
+  const opening = meter.opening(session.sample());
+  hook.onSampled(session instanceof FileSession ? session.playbackTime : performance.now() / 1000, opening);
+}, 1000 / 30);
 
 async function stopSession(): Promise<void> {
   const s = session;
-  session = undefined;
+  setSession(undefined);
   ui.stop.disabled = true;
   ui.mic.textContent = 'Start microphone';
   ui.mic.classList.remove('active');
@@ -180,10 +218,10 @@ async function playFile(file: File): Promise<void> {
     hook.state = 'buffering';
     const s = new FileSession(audio, client, model.manifest, rest!, {
       ddimSteps: Number(ui.steps.value),
-      onStatus: (st) => { hook.state = st.state; hook.stalls = st.stalls; },
-      onEnded: () => { if (session === s) { session = undefined; ui.stop.disabled = true; hook.state = 'ended'; renderer.setVertices(rest!); } },
+      onStatus: (st) => { hook.state = st.state; hook.stalls = st.stalls; hook.audioSent = st.sent; hook.playbackTime = st.time; },
+      onEnded: () => { if (session === s) { setSession(undefined); ui.stop.disabled = true; hook.state = 'ended'; renderer.setVertices(rest!); } },
     });
-    session = s;
+    setSession(s);
     ui.stop.disabled = false;
   } catch (e) {
     ui.source.textContent = file.name;
@@ -203,8 +241,7 @@ async function toggleMic(): Promise<void> {
       ui.source.textContent = `${s.deviceLabel} · face ${Math.round(st.latency * 1000)} ms behind`;
       hook.micLatency = st.latency;
     });
-    session = s;
-    (window as any).__dbgSession = s;
+    setSession(s);
     hook.state = 'mic';
     ui.mic.textContent = 'Stop microphone';
     ui.mic.classList.add('active');

@@ -90,7 +90,8 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   template = msg.template;
   const cores = scope.navigator.hardwareConcurrency || 1;
   // Threads need SharedArrayBuffer, i.e. cross-origin isolation; without it ORT would silently use 1.
-  wasmThreads = scope.crossOriginIsolated ? (msg.threads > 0 ? msg.threads : Math.min(4, cores)) : 1;
+  // One core is left to the page, which renders every frame.
+  wasmThreads = scope.crossOriginIsolated ? (msg.threads > 0 ? msg.threads : Math.min(4, Math.max(1, cores - 1))) : 1;
   let reason: string | undefined;
   if (msg.backend !== 'wasm') {
     try {

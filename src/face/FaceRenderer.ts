@@ -3,6 +3,7 @@ import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { RoomEnvironment } from 'three/examples/jsm/environments/RoomEnvironment.js';
 import { loadTemplate, type FaceTemplate, type TemplateLoadOptions } from './template';
 import { SeamAwareNormals } from './normals';
+import { JawFollower } from './jaw';
 
 /**
  * A three.js view of the template head. It knows nothing about audio or models: callers hand it
@@ -15,13 +16,18 @@ export class FaceRenderer {
   private controls: OrbitControls;
   private template?: FaceTemplate;
   private normals?: SeamAwareNormals;
+  private jaw?: JawFollower;
   private resizeObserver: ResizeObserver;
   private running = false;
-  /** Called once per displayed frame, before rendering; it may call setVertices. */
+  /** Something changed since the last frame (camera, vertices, size): draw again. */
+  private dirty = true;
+  /** While true, every display frame is drawn (a stream is playing). */
+  animating = false;
+  /** Called once per display frame while animating, before rendering; it may call setVertices. */
   onBeforeRender?: (nowMs: number) => void;
 
   constructor(private readonly canvas: HTMLCanvasElement) {
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
@@ -33,6 +39,8 @@ export class FaceRenderer {
     this.addLights();
     this.controls = new OrbitControls(this.camera, canvas);
     this.controls.enableDamping = true;
+    // A still face costs nothing: frames are drawn only when something moves.
+    this.controls.addEventListener('change', () => { this.dirty = true; });
     this.resizeObserver = new ResizeObserver(() => this.resize());
     this.resizeObserver.observe(canvas);
     this.resize();
@@ -57,6 +65,7 @@ export class FaceRenderer {
     this.template = template;
     const geometry = template.driven.geometry;
     this.normals = new SeamAwareNormals(template.restPositions, geometry.index!.array);
+    this.jaw = JawFollower.create(template.scene, template.driven, template.restPositions);
     this.scene.add(template.scene);
     this.setVertices(template.restPositions);
     this.frame(template);
@@ -88,8 +97,10 @@ export class FaceRenderer {
     const nrm = geometry.getAttribute('normal') as THREE.BufferAttribute;
     (pos.array as Float32Array).set(vertices);
     this.normals.compute(vertices, nrm.array as Float32Array);
+    this.jaw?.update(vertices, t.restPositions);
     pos.needsUpdate = true;
     nrm.needsUpdate = true;
+    this.dirty = true;
   }
 
   get vertexCount(): number {
@@ -106,8 +117,10 @@ export class FaceRenderer {
     if (this.running) return;
     this.running = true;
     this.renderer.setAnimationLoop((now) => {
-      this.onBeforeRender?.(now);
-      this.controls.update();
+      if (this.animating) this.onBeforeRender?.(now);
+      this.controls.update(); // applies damping; fires 'change' while the camera still moves
+      if (!this.dirty && !this.animating) return;
+      this.dirty = false;
       this.renderer.render(this.scene, this.camera);
     });
   }
@@ -122,6 +135,7 @@ export class FaceRenderer {
     this.renderer.setSize(w, h, false);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
+    this.dirty = true;
   }
 
   dispose(): void {

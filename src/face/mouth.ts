@@ -9,8 +9,9 @@ export class MouthMeter {
   private readonly rest: number;
 
   constructor(restPositions: Float32Array, lip: number[]) {
-    const ys = lip.map((i) => restPositions[i * 3 + 1]).sort((a, b) => a - b);
-    const mid = ys[Math.floor(ys.length / 2)];
+    const ys = lip.map((i) => restPositions[i * 3 + 1]);
+    // Halfway between the highest and lowest lip vertex separates the upper and lower lip.
+    const mid = (Math.min(...ys) + Math.max(...ys)) / 2;
     this.upper = Int32Array.from(lip.filter((i) => restPositions[i * 3 + 1] > mid));
     this.lower = Int32Array.from(lip.filter((i) => restPositions[i * 3 + 1] <= mid));
     this.rest = this.gap(restPositions);

@@ -12,6 +12,8 @@ export interface FaceTemplate {
   /** Rest positions of the driven mesh, in its local space (the model's vertex space). */
   restPositions: Float32Array;
   vertexCount: number;
+  /** The template's own morph targets (position deltas by name), for inspecting poses. */
+  targets: Map<string, Float32Array>;
 }
 
 export interface TemplateLoadOptions {
@@ -71,11 +73,25 @@ export async function loadTemplate(data: ArrayBuffer, url: string, opts: Templat
   const normal = new THREE.BufferAttribute(new Float32Array(vertexCount * 3), 3);
   normal.setUsage(THREE.DynamicDrawUsage);
   geometry.setAttribute('normal', normal);
+  const targets = new Map<string, Float32Array>();
+  const morphs = geometry.morphAttributes.position ?? [];
+  const names = Object.entries(driven.morphTargetDictionary ?? {});
+  for (const [name, k] of names) {
+    const m = morphs[k];
+    if (!m) continue;
+    const d = new Float32Array(vertexCount * 3);
+    for (let i = 0; i < vertexCount; i++) {
+      d[i * 3] = m.getX(i); d[i * 3 + 1] = m.getY(i); d[i * 3 + 2] = m.getZ(i);
+      // glTF targets are relative; an absolute one is turned into a delta.
+      if (!geometry.morphTargetsRelative) { d[i * 3] -= rest[i * 3]; d[i * 3 + 1] -= rest[i * 3 + 1]; d[i * 3 + 2] -= rest[i * 3 + 2]; }
+    }
+    targets.set(name, d);
+  }
   geometry.morphAttributes = {};
   driven.morphTargetInfluences = undefined;
   driven.morphTargetDictionary = undefined;
   if (!geometry.index) geometry.setIndex([...Array(vertexCount).keys()]);
   // The driven mesh deforms beyond its rest bounds; culling on stale bounds would blink it out.
   driven.frustumCulled = false;
-  return { scene, driven, restPositions: rest, vertexCount };
+  return { scene, driven, restPositions: rest, vertexCount, targets };
 }

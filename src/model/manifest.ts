@@ -43,6 +43,8 @@ export interface Manifest {
     prediction: 'epsilon';
     train_timesteps: number;
     alphas_cumprod: number[];
+    /** alpha-bar after the last DDIM step (1: the clean sample). */
+    final_alphas_cumprod: number;
     default_steps: number;
     timesteps: Record<string, number[]>;
   };
@@ -139,6 +141,7 @@ function validateScheduler(s: Manifest['scheduler'] | undefined, fail: (m: strin
   if (!Array.isArray(acp) || acp.length !== T || acp.some((x) => !(x > 0 && x <= 1))) {
     fail(`scheduler.alphas_cumprod must hold ${T} values in (0, 1]`);
   }
+  if (!(s.final_alphas_cumprod > 0 && s.final_alphas_cumprod <= 1)) fail('scheduler.final_alphas_cumprod must be in (0, 1]');
   const table = s.timesteps ?? {};
   for (const [k, ts] of Object.entries(table)) {
     const ours = Number(k) >= 1 && Number(k) <= T ? ddimTimesteps(T, Number(k)) : null;

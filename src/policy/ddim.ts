@@ -19,7 +19,8 @@ export function roundHalfEven(x: number): number {
 }
 
 /**
- * One deterministic DDIM update t -> tPrev (tPrev = -1: to the clean sample), in float32 arithmetic
+ * One deterministic DDIM update t -> tPrev (tPrev = -1: to the clean sample, whose alpha-bar is
+ * the manifest's final_alphas_cumprod), in float32 arithmetic
  * as the reference does it. Writes into `out` (may alias `sample`).
  */
 export function ddimStep(
@@ -29,10 +30,11 @@ export function ddimStep(
   tPrev: number,
   alphasCumprod: ArrayLike<number>,
   out: Float32Array = sample,
+  finalAlphaCumprod = 1,
 ): Float32Array {
   const f = Math.fround;
   const aT = f(alphasCumprod[t]);
-  const aPrev = f(tPrev >= 0 ? alphasCumprod[tPrev] : 1);
+  const aPrev = f(tPrev >= 0 ? alphasCumprod[tPrev] : finalAlphaCumprod);
   const sqrtOneMinusAT = f(Math.sqrt(f(1 - aT)));
   const sqrtAT = f(Math.sqrt(aT));
   const sqrtAPrev = f(Math.sqrt(aPrev));

@@ -49,6 +49,7 @@ export class PolicyStream {
   private readonly audioLeft: number;
   private readonly template: Float32Array;
   private readonly alphasCumprod: number[];
+  private readonly finalAlphaCumprod: number;
   private readonly timestepTable: Record<string, number[]>;
   private readonly action: ActionParams;
   private readonly maxNorm: number;
@@ -80,6 +81,7 @@ export class PolicyStream {
     }
     this.template = template;
     this.alphasCumprod = manifest.scheduler.alphas_cumprod;
+    this.finalAlphaCumprod = manifest.scheduler.final_alphas_cumprod;
     this.timestepTable = manifest.scheduler.timesteps;
     this.ddimSteps = manifest.scheduler.default_steps;
     this.action = manifest.actions;
@@ -122,7 +124,7 @@ export class PolicyStream {
     for (let i = 0; i < timesteps.length; i++) {
       const tPrev = i + 1 < timesteps.length ? timesteps[i + 1] : -1;
       const epsHat = await this.graphs.predictNoise(sample, timesteps[i], observation);
-      sample = ddimStep(sample, epsHat, timesteps[i], tPrev, this.alphasCumprod);
+      sample = ddimStep(sample, epsHat, timesteps[i], tPrev, this.alphasCumprod, sample, this.finalAlphaCumprod);
     }
     const from = (this.nObs - 1) * this.frameSize;
     const executed = sample.subarray(from, from + this.nAct * this.frameSize);

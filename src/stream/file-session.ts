@@ -23,6 +23,8 @@ export interface FileSessionStatus {
   time: number;
   duration: number;
   stalls: number;
+  /** Seconds of audio handed to the model so far. */
+  sent: number;
 }
 
 const PLAY_CHUNK_SECONDS = 2;
@@ -167,7 +169,7 @@ export class FileSession {
       this.schedule();
     }
     this.feed();
-    this.opts.onStatus?.({ state: this.state, time: this.playbackTime, duration: this.duration, stalls: this.stalls });
+    this.opts.onStatus?.({ state: this.state, time: this.playbackTime, duration: this.duration, stalls: this.stalls, sent: this.sentSamples / this.modelRate });
   }
 
   private async play(): Promise<void> {
@@ -206,7 +208,7 @@ export class FileSession {
   private finish(): void {
     this.state = 'ended';
     clearInterval(this.timer);
-    this.opts.onStatus?.({ state: this.state, time: this.duration, duration: this.duration, stalls: this.stalls });
+    this.opts.onStatus?.({ state: this.state, time: this.duration, duration: this.duration, stalls: this.stalls, sent: this.sentSamples / this.modelRate });
     this.opts.onEnded?.();
     void this.context.close();
   }

@@ -69,12 +69,13 @@ export class MicSession {
     this.processed = e.nextSamplesNeeded;
     const now = performance.now() / 1000;
     const fps = this.manifest.fps;
-    // Frame `first` should be on screen no earlier than now: that sets the smallest delay.
-    const needed = now + 0.03 - (this.captureStart + e.first / fps);
-    if (needed > this.delay) {
-      this.delay = this.delay < 0 ? needed : Math.min(needed, this.delay + 0.25);
-      this.timeline.startTime = this.captureStart + this.delay;
-    }
+    // Frame `first` must not be due before it arrived (plus a margin for jitter): the smallest
+    // workable delay. A late step raises the delay at once; an early one lowers it by at most
+    // 20 ms per step, so that a slow start (device warm-up, first-run compile) is not kept forever
+    // and the face never visibly jumps.
+    const needed = now + 0.06 - (this.captureStart + e.first / fps);
+    this.delay = this.delay < 0 || needed > this.delay ? needed : Math.max(needed, this.delay - 0.02);
+    this.timeline.startTime = this.captureStart + this.delay;
     this.onStatus?.({ latency: this.delay, backlog: Math.max(0, (this.captured - this.processed) / this.manifest.sample_rate) });
   }
 

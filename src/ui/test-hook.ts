@@ -15,10 +15,13 @@ export class TestHook {
   framesShown = 0;
   stalls = 0;
   micLatency = 0;
+  /** File playback: seconds heard, and seconds of audio handed to the model. */
+  playbackTime = 0;
+  audioSent = 0;
   mouthOpening = 0;
   /** The last decoded file: what the decoder made of it. */
   decoded: { description: string; seconds: number; peak: number } | null = null;
-  /** Per displayed frame of the current session: playback (or page) time and mouth opening. */
+  /** At 30 Hz during a session: playback (or page) time and the mouth opening on show. */
   trace: { t: number; opening: number }[] = [];
   /** Per policy step: wall time and real-time factor. */
   steps: { ms: number; rtf: number }[] = [];
@@ -30,15 +33,20 @@ export class TestHook {
     this.framesReceived = 0;
     this.framesShown = 0;
     this.stalls = 0;
+    this.playbackTime = 0;
+    this.audioSent = 0;
     this.trace = [];
     this.steps = [];
     this.error = null;
   }
 
-  onDisplayed(vertices: Float32Array, opening: number, t: number): void {
+  onDisplayed(vertices: Float32Array): void {
     this.latest = vertices;
-    this.mouthOpening = opening;
     this.framesShown++;
+  }
+
+  onSampled(t: number, opening: number): void {
+    this.mouthOpening = opening;
     if (this.trace.length < 100_000) this.trace.push({ t, opening });
   }
 

@@ -1,6 +1,7 @@
 import { readFileSync } from 'node:fs';
 import { basename, resolve } from 'node:path';
 import type { Page } from '@playwright/test';
+import type { TestHook } from '../../src/ui/test-hook';
 
 export const FIXTURES = resolve(import.meta.dirname, '../../build/test-fixtures');
 export const fixture = (name: string) => resolve(FIXTURES, name);
@@ -8,22 +9,8 @@ export const fixture = (name: string) => resolve(FIXTURES, name);
 /** Chromium flags for a fake capture device that plays the espeak-ng sentence as the microphone. */
 export const fakeDevice = ['--use-fake-device-for-media-stream', `--use-file-for-fake-audio-capture=${fixture('speech_48k.wav')}`];
 
-export interface Hook {
-  ready: boolean;
-  error: { code: string; message: string } | null;
-  backend: { backend: 'webgpu' | 'wasm'; threads: number; fallbackReason?: string; adapter?: string } | null;
-  vertexCount: number;
-  fps: number;
-  state: string;
-  framesReceived: number;
-  framesShown: number;
-  stalls: number;
-  micLatency: number;
-  mouthOpening: number;
-  decoded: { description: string; seconds: number; peak: number } | null;
-  trace: { t: number; opening: number }[];
-  steps: { ms: number; rtf: number }[];
-}
+/** The plain data of window.__facepolicy, as the tests read it. */
+export type Hook = Omit<TestHook, 'selfTest' | 'loseGpuDevice' | 'vertices' | 'reset' | 'onDisplayed' | 'onSampled'>;
 
 export async function hook(page: Page): Promise<Hook> {
   return page.evaluate(() => {

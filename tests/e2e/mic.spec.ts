@@ -5,6 +5,8 @@ import { fakeDevice, hook, waitReady } from './helpers';
 // Chromium's fake capture device plays the espeak-ng sentence (looped) as the microphone.
 test.use({ launchOptions: { executablePath: '/usr/bin/chromium', args: [...chromiumArgs, ...fakeDevice, '--use-fake-ui-for-media-stream'] } });
 
+test.use({ viewport: { width: 800, height: 500 } });
+
 test.describe('fake microphone (espeak-ng speech)', () => {
   test('drives the face live, and stops', async ({ page }) => {
     await page.goto('/');

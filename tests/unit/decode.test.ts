@@ -21,15 +21,13 @@ describe('decodeAudioFile', () => {
       const d = await decodeAudioFile(fixture(name), name, nodeDecoder);
       expect(d.channels).toHaveLength(2);
       expect(d.description).toContain(format);
-      // 0.5 s of a 220 Hz tone at amplitude 0.5 (lossy codecs: loose bounds)
-      const seconds = d.channels[0].length / d.sampleRate;
-      expect(seconds).toBeGreaterThan(0.45);
-      expect(seconds).toBeLessThan(0.6);
-      // The Node AAC decoder overshoots (peak 0.9); the browser test checks M4A levels in Chromium.
-      if (format === 'MP4/M4A') return;
-      const peak = d.channels[0].reduce((m, v) => Math.max(m, Math.abs(v)), 0);
-      expect(peak).toBeGreaterThan(0.4);
-      expect(peak).toBeLessThan(0.6);
+      // Against ffmpeg's decoding of the same file (lossy codecs: priming and level differ a little).
+      const ref = JSON.parse(new TextDecoder().decode(fixture(`${name}.ref.json`))) as { seconds: number; peak: number[] };
+      expect(Math.abs(d.channels[0].length / d.sampleRate - ref.seconds)).toBeLessThan(0.06);
+      d.channels.forEach((ch, c) => {
+        const peak = ch.reduce((m, v) => Math.max(m, Math.abs(v)), 0);
+        expect(Math.abs(peak - ref.peak[c]) / ref.peak[c]).toBeLessThan(0.05);
+      });
     });
 
   it('decodes WAV with its own parser, without the platform decoder', async () => {

@@ -27,7 +27,7 @@ def test_tiny_corpus_has_every_engine_and_a_complete_manifest(tiny):
     root, m = tiny
     assert m == json.loads((root / "manifest.json").read_text())
     assert m["format"] == "facepolicy-corpus" and m["fps"] == 30.0 and m["sample_rate"] == 16000
-    assert set(m["engines"]) == {"espeak", "mbrola", "flite", "festival"}
+    assert set(m["engines"]) == {"espeak", "mbrola", "flite", "festival", "piper"}
     assert not m["unavailable"]
     assert m["counts"]["sequences"] == sum(n for _, n in voice_plan("tiny")) == len(m["sequences"])
     assert m["durations"]["total_hours"] > 0.01 and len(m["languages"]) >= 3
@@ -61,8 +61,8 @@ def test_same_seed_same_corpus_regardless_of_workers(tiny, tmp_path):
         a, b = np.load(root / "tracks" / f"{sid}.npz"), np.load(tmp_path / "again" / "tracks" / f"{sid}.npz")
         np.testing.assert_array_equal(a["weights"], b["weights"])
         np.testing.assert_array_equal(sf.read(root / "wav" / f"{sid}.wav")[0], sf.read(tmp_path / "again" / "wav" / f"{sid}.wav")[0])
-    other = generate(tmp_path / "other", "tiny", seed=1, workers=1, progress=False)
-    assert other["sequences"] != m["sequences"]
+    other = generate(tmp_path / "other", "tiny", seed=1, workers=1, progress=False, engines={"espeak"})
+    assert {k: v["text"] for k, v in other["sequences"].items()} != {k: v["text"] for k, v in m["sequences"].items() if k in other["sequences"]}
 
 
 def test_missing_engine_is_reported_and_the_rest_continues(tmp_path, monkeypatch, capsys):
@@ -70,11 +70,31 @@ def test_missing_engine_is_reported_and_the_rest_continues(tmp_path, monkeypatch
 
     real = base.shutil.which
     monkeypatch.setattr(base.shutil, "which", lambda name: None if name == "flite" else real(name))
-    m = generate(tmp_path / "c", "tiny", seed=0, workers=1, progress=False)
+    m = generate(tmp_path / "c", "tiny", seed=0, workers=1, progress=False, engines={"espeak", "flite"})
     assert set(m["unavailable"]) == {"flite-slt", "flite-rms", "flite-awb"}
     assert all("Debian package flite" in msg for msg in m["unavailable"].values())
     assert "skipped voice flite-slt" in capsys.readouterr().err
     assert "flite" not in m["engines"] and m["counts"]["sequences"] > 0
+
+
+def test_failed_utterance_is_recorded_not_silently_dropped(tmp_path, monkeypatch, capsys):
+    from facepolicy.speech.base import SynthesisError
+    from facepolicy.speech.flite import FliteEngine
+
+    real = FliteEngine.synthesize
+
+    def flaky(self, text, voice):
+        if voice.name == "rms":
+            raise SynthesisError("flite rms: no phones for this text")
+        return real(self, text, voice)
+
+    monkeypatch.setattr(FliteEngine, "synthesize", flaky)
+    m = generate(tmp_path / "c", "tiny", seed=0, workers=1, progress=False, engines={"espeak", "flite"})
+    assert set(m["failed"]) == {"flite-rms/0000", "flite-rms/0001"}
+    assert "no phones" in m["failed"]["flite-rms/0000"]
+    assert "utterance flite-rms/0000 left out" in capsys.readouterr().err
+    assert not any(k.startswith("flite-rms/") for k in m["sequences"])
+    assert any(k.startswith("flite-slt/") for k in m["sequences"])
 
 
 def test_existing_output_is_not_overwritten(tiny):
@@ -87,7 +107,7 @@ def test_default_plan_is_big_and_varied():
     plan = voice_plan("default")
     voices = [v for v, _ in plan]
     assert len(voices) >= 30 and len({v.id for v in voices}) == len(voices)
-    assert {v.engine for v in voices} == {"espeak", "mbrola", "flite", "festival"}
+    assert {v.engine for v in voices} == {"espeak", "mbrola", "flite", "festival", "piper"}
     assert len({v.language for v in voices if not v.language.startswith("en")}) >= 6
     assert len({v.language for v in voices if v.language.startswith("en")}) >= 6
     splits, held = assign_splits(voices, seed=0)
@@ -128,7 +148,7 @@ def test_cli_tiny(tmp_path):
     from facepolicy.cli import main
 
     out = tmp_path / "cli"
-    assert main(["corpus", "--size", "tiny", "--out", str(out), "--workers", "1"]) == 0
+    assert main(["corpus", "--size", "tiny", "--out", str(out), "--workers", "1", "--engines", "espeak,mbrola"]) == 0
     assert (out / "manifest.json").is_file()
     assert main(["corpus", "--size", "tiny", "--out", str(out)]) == 2
     assert main(["corpus", "--size", "tiny", "--out", str(out), "--force", "--engines", "espeak"]) == 0

@@ -116,3 +116,13 @@ def test_ddp_path_single_process_gloo(dataset, tmp_path, monkeypatch):
     out = tmp_path / "ddp"
     assert T.train(dataset, make_args(tmp_path, out, steps=10, device="cpu")) == 0
     assert read_checkpoint(out / "last.pt")["step"] == 10
+
+
+def test_minutes_budget_ends_on_training_time(dataset, tmp_path):
+    out = tmp_path / "budget"
+    assert T.train(dataset, make_args(tmp_path, out, minutes=0.05, steps=100000, log_every=1, warmup=1)) == 0
+    state = read_checkpoint(out / "last.pt")
+    assert state["trained_s"] >= 3.0 and state["budget_s"] == pytest.approx(3.0)
+    assert 0 < state["step"] < 100000
+    lrs = [r["lr"] for r in rows(out, "train")]
+    assert lrs[-1] < 0.2 * max(lrs)  # the cosine reached its end with the budget, not with --steps

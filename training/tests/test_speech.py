@@ -154,3 +154,33 @@ def test_missing_program_names_the_package(monkeypatch):
     with pytest.raises(EngineUnavailable, match="Debian package flite"):
         FliteEngine()
     assert shutil.which  # the real one is untouched outside base
+
+
+def test_pocketsphinx_alignment_becomes_ipa_phones():
+    from types import SimpleNamespace as NS
+
+    from facepolicy.speech.piper import phones_from_alignment, words_for_alignment
+
+    word = lambda name, *phones: [NS(name=n, start=s, duration=d) for n, s, d in phones]  # noqa: E731
+    alignment = [word("<sil>", ("SIL", 0, 25)), word("bob", ("B", 25, 4), ("AA", 29, 10), ("B", 39, 6))]
+    assert same(phones_from_alignment(alignment, offset_s=0.2),
+                [(0.0, 0.05, ""), (0.05, 0.09, "b"), (0.09, 0.19, "ɑ"), (0.19, 0.25, "b")])
+    assert words_for_alignment("Bob's cup-of tea, 42!") == ["bob's", "cup", "of", "tea"]
+
+
+def test_piper_voice_is_aligned_and_reproducible():
+    from facepolicy.speech.piper import PiperEngine
+
+    e = _engine(PiperEngine)
+    v = Voice("piper", "joe", "en-us", "piper-joe")
+    a = e.synthesize(TEXT, v)
+    _check_speech(a, {"b", "m", "p", "ʃ", "ʒ"})
+    b = e.synthesize(TEXT, v)
+    np.testing.assert_array_equal(a.audio, b.audio)
+    assert a.phones == b.phones
+    # Aligned /b/ of "Bob" starts near the sound's onset, not somewhere in the silence.
+    first = next(s for s, _, p in a.phones if p)
+    onset = np.flatnonzero(np.abs(a.audio) > 0.05 * np.abs(a.audio).max())[0] / a.sample_rate
+    assert abs(first - onset) < 0.08
+    with pytest.raises(SynthesisError, match="dictionary lacks"):
+        e.synthesize("Zyxwvut qqqq.", v)

@@ -79,6 +79,11 @@ def seal_lips(weights: np.ndarray, frames: np.ndarray, press: float = 0.3) -> np
     w = weights.copy()
     if len(frames) == 0:
         return w
+    # Neighbouring frames go halfway, so the seal does not snap the lips shut in one frame.
+    near = np.setdiff1d(np.concatenate([frames - 1, frames + 1]), frames)
+    near = near[(near >= 0) & (near < len(w))]
+    for name in LIP_OPENERS:
+        w[near, ARKIT_INDEX[name]] *= 0.5
     for name in LIP_OPENERS:
         w[frames, ARKIT_INDEX[name]] = 0.0
     w[frames, ARKIT_INDEX["mouthClose"]] = w[frames, ARKIT_INDEX["jawOpen"]]

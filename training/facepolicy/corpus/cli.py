@@ -12,22 +12,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--template", default="/work/main/build/template", help="template folder from `facepolicy template`")
     parser.add_argument("--engines", default=None, help="comma-separated subset of espeak,mbrola,flite,festival")
-    parser.add_argument("--force", action="store_true", help="replace an existing corpus folder")
+    parser.add_argument("--force", action="store_true", help="replace an existing corpus folder (swapped in when the new one is complete)")
 
 
 def run(args: argparse.Namespace) -> int:
-    import shutil
     import sys
     from pathlib import Path
 
     from .generate import generate
 
     out = Path(args.out or f"/work/main/data/corpus-{args.size}")
-    if out.exists() and args.force:
-        shutil.rmtree(out)
     engines = set(args.engines.split(",")) if args.engines else None
     try:
-        m = generate(out, args.size, seed=args.seed, workers=args.workers, template_dir=args.template, engines=engines)
+        m = generate(out, args.size, seed=args.seed, workers=args.workers, template_dir=args.template, engines=engines,
+                     replace=args.force)
     except (FileExistsError, FileNotFoundError) as exc:
         print(f"facepolicy corpus: {exc}", file=sys.stderr)
         return 2

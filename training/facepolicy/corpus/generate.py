@@ -21,7 +21,7 @@ from ..animation import SpeakerStyle, UpperFaceModel, animate
 from ..speech.base import EngineUnavailable, Speech, SynthesisError, Voice
 from ..template import Template, load_template
 from .splits import assign_splits
-from .text import utterance_texts
+from .text import aligner_vocabulary, utterance_texts
 from .voices import voice_plan
 
 FPS = 30.0
@@ -50,6 +50,8 @@ def engine_for(name: str):
             from ..speech.flite import FliteEngine as E
         elif name == "festival":
             from ..speech.festival import FestivalEngine as E
+        elif name == "piper":
+            from ..speech.piper import PiperEngine as E
         else:
             raise ValueError(f"unknown engine {name!r}")
         _engines[name] = E()
@@ -84,17 +86,26 @@ def run_chunk(task: tuple[dict, list[tuple[int, str]], int, str]) -> dict:
     voice_d, items, seed, out = task
     voice = Voice(**{**voice_d, "params": tuple(tuple(p) for p in voice_d["params"])})
     style = SpeakerStyle.sample(np.random.default_rng([seed, stable_int(voice.id), 1]))
+    failed: dict[str, str] = {}
     try:
         engine = engine_for(voice.engine)
         texts = [t for _, t in items]
         if hasattr(engine, "synthesize_many"):
             speeches = engine.synthesize_many(texts, voice)
         else:
-            speeches = [engine.synthesize(t, voice) for t in texts]
+            speeches = []
+            for k, t in items:
+                try:
+                    speeches.append(engine.synthesize(t, voice))
+                except SynthesisError as exc:  # reported in the manifest, never dropped silently
+                    failed[f"{voice.id}/{k:04d}"] = str(exc)
+                    speeches.append(None)
     except EngineUnavailable as exc:
-        return {"voice": voice.id, "unavailable": str(exc), "records": []}
+        return {"voice": voice.id, "unavailable": str(exc), "records": [], "failed": {}}
     records = []
     for (k, text), speech in zip(items, speeches):
+        if speech is None:
+            continue
         rng = np.random.default_rng([seed, stable_int(voice.id), 2, k])
         audio = to_corpus_audio(speech, rng)
         weights, visemes = animate(speech.phones, audio, SAMPLE_RATE, FPS, style, _upper, rng)
@@ -114,16 +125,18 @@ def run_chunk(task: tuple[dict, list[tuple[int, str]], int, str]) -> dict:
         records.append({"id": seq_id, "voice": voice.id, "text": text, "samples": int(len(audio)),
                         "frames": int(len(weights)), "seconds": round(len(audio) / SAMPLE_RATE, 3),
                         "phones": sorted({p[2] for p in phones if p[2]})})
-    return {"voice": voice.id, "records": records, "style": style.to_dict()}
+    return {"voice": voice.id, "records": records, "style": style.to_dict(), "failed": failed}
 
 
 def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, template_dir: str | Path | None = None,
-             engines: set[str] | None = None, progress: bool = True) -> dict:
-    """Write a corpus to `out` (built in a temporary folder and renamed at the end)."""
+             engines: set[str] | None = None, progress: bool = True, replace: bool = False) -> dict:
+    """Write a corpus to `out`. It is built in a temporary folder and renamed at the end, so a
+    reader never sees a half-written corpus; with `replace` an existing one is swapped out only
+    then."""
     from tqdm import tqdm
 
     out = Path(out)
-    if out.exists():
+    if out.exists() and not replace:
         raise FileExistsError(f"{out} already exists; remove it or pass --force")
     template_dir = Path(template_dir) if template_dir else Path("/work/main/build/template")
     template = load_template(template_dir)  # fails early, with the command to create it
@@ -138,12 +151,16 @@ def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, templa
     plan = [(v, n) for v, n in voice_plan(size) if engines is None or v.engine in engines]
     tasks = []
     for voice, count in plan:
-        texts = utterance_texts(voice.language, count, np.random.default_rng([seed, stable_int(voice.id), 0]))
+        # Voices timed by forced alignment may only say words the aligner's dictionary has.
+        # (one sentence at a time: pocketsphinx failed on a third of two-sentence Piper utterances)
+        aligned = voice.engine == "piper"
+        texts = utterance_texts(voice.language, count, np.random.default_rng([seed, stable_int(voice.id), 0]),
+                                aligner_vocabulary() if aligned else None, max_sentences=1 if aligned else 2)
         items = list(enumerate(texts))
         for i in range(0, len(items), CHUNK):
             tasks.append((asdict(voice), items[i:i + CHUNK], seed, str(tmp)))
     # Slow engines first, so that the last minutes are not one festival chunk on one core.
-    order = {"festival": 0, "flite": 1, "mbrola": 2, "espeak": 3}
+    order = {"piper": 0, "festival": 1, "flite": 2, "mbrola": 3, "espeak": 4}
     tasks.sort(key=lambda t: order.get(t[0]["engine"], 9))
 
     t0 = time.time()
@@ -170,13 +187,24 @@ def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, templa
             unavailable[r["voice"]] = r["unavailable"]
     for vid, msg in sorted(unavailable.items()):
         print(f"facepolicy corpus: skipped voice {vid}: {msg}", file=sys.stderr)
+    failed = {k: v for r in results for k, v in r.get("failed", {}).items()}
+    for sid, msg in sorted(failed.items()):
+        print(f"facepolicy corpus: utterance {sid} left out: {msg}", file=sys.stderr)
     voices = [v for v, _ in plan if v.id not in unavailable]
     if not voices:
         raise EngineUnavailable("no speech engine is available; run scripts/install-system.sh")
     splits, held = assign_splits(voices, seed)
     manifest = build_manifest(results, voices, splits, held, size, seed, workers, time.time() - t0, template, unavailable)
+    manifest["failed"] = dict(sorted(failed.items()))
     (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False))
+    old = out.with_name(out.name + ".old")
+    if out.exists():
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
     os.replace(tmp, out)
+    if old.exists():
+        shutil.rmtree(old)
     return manifest
 
 

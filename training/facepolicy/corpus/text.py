@@ -256,17 +256,34 @@ OTHER = {
 }
 
 
-def utterance_texts(language: str, count: int, rng: np.random.Generator) -> list[str]:
-    """`count` texts of one or two sentences; English mixes hand-written and composed sentences."""
+def aligner_vocabulary() -> set[str]:
+    """Words pocketsphinx's English dictionary knows (texts for aligned voices must use only these)."""
+    from importlib import resources
+
+    path = resources.files("pocketsphinx") / "model" / "en-us" / "cmudict-en-us.dict"
+    return {line.split(maxsplit=1)[0].split("(")[0] for line in path.read_text().splitlines() if line.strip()}
+
+
+def utterance_texts(language: str, count: int, rng: np.random.Generator, vocabulary: set[str] | None = None,
+                    max_sentences: int = 2) -> list[str]:
+    """`count` texts of one or two sentences; English mixes hand-written and composed sentences.
+    With a vocabulary, sentences using other words are drawn again."""
+    from ..speech.piper import words_for_alignment
+
     out = []
-    for _ in range(count):
-        n = 1 if rng.random() < 0.6 else 2
-        parts = []
-        for _ in range(n):
-            if language.startswith("en"):
-                parts.append(ENGLISH[int(rng.integers(len(ENGLISH)))] if rng.random() < 0.4 else english_sentence(rng))
-            else:
-                pool = OTHER[language]
-                parts.append(pool[int(rng.integers(len(pool)))])
-        out.append(" ".join(parts))
+    while len(out) < count:
+        text = _one_text(language, rng, max_sentences)
+        if vocabulary is None or all(w in vocabulary for w in words_for_alignment(text)):
+            out.append(text)
     return out
+
+
+def _one_text(language: str, rng: np.random.Generator, max_sentences: int = 2) -> str:
+    parts = []
+    for _ in range(1 if rng.random() < 0.6 or max_sentences == 1 else 2):
+        if language.startswith("en"):
+            parts.append(ENGLISH[int(rng.integers(len(ENGLISH)))] if rng.random() < 0.4 else english_sentence(rng))
+        else:
+            pool = OTHER[language]
+            parts.append(pool[int(rng.integers(len(pool)))])
+    return " ".join(parts)

@@ -38,7 +38,7 @@ def voice_plan(size: str) -> list[tuple[Voice, int]]:
             (_espeak("de", "de", "m1", 160, 48), 2), (_espeak("en-029", "en-029", "f4", 165, 55), 2),
             (_other("mbrola", "us1", "en-us"), 2), (_other("flite", "slt", "en-us"), 2),
             (_other("flite", "rms", "en-us"), 2), (_other("flite", "awb", "en-gb-scotland"), 2),
-            (_other("festival", "kal_diphone", "en-us"), 2),
+            (_other("festival", "kal_diphone", "en-us"), 2), (_other("piper", "joe", "en-us"), 2),
         ]
     if size != "default":
         raise ValueError(f"unknown corpus size {size!r}; expected tiny or default")
@@ -55,8 +55,9 @@ def voice_plan(size: str) -> list[tuple[Voice, int]]:
         lang = "en-gb" if db == "en1" else "en-us"
         plan.append((_other("mbrola", db, lang), 90))
     for name, lang in (("slt", "en-us"), ("rms", "en-us"), ("awb", "en-gb-scotland"), ("kal16", "en-us")):
-        plan.append((_other("flite", name, lang), 90))
+        plan.append((_other("flite", name, lang), 130))
     plan.append((_other("flite", "kal", "en-us", stretch=1.1), 40))  # 8 kHz: a telephone-band voice
-    plan.append((_other("festival", "kal_diphone", "en-us"), 90))
-    plan.append((_other("festival", "cmu_us_slt_arctic_hts", "en-us"), 90))
+    plan.append((_other("festival", "kal_diphone", "en-us"), 130))
+    plan.append((_other("festival", "cmu_us_slt_arctic_hts", "en-us"), 130))
+    plan.append((_other("piper", "joe", "en-us"), 220))  # the one neural voice: closest to real speech
     return plan

@@ -55,7 +55,22 @@ def evaluate_runtime(runtime, ds, ids, steps, seed, progress=True):
         per.append(sequence_metrics(res.frames, seq.vertices, np.asarray(ds.template), ds.lip, ds.upper_face, ds.fps))
     out = aggregate(per)
     out["clamped_actions"] = clamped
+    out["by_voice_family"] = by_family(ids, per)
     return out
+
+
+def voice_family(sequence_id: str) -> str:
+    """'espeak-en-US-m3/0004' -> 'espeak': which synthesis engine made the voice."""
+    return sequence_id.split("/")[0].split("-")[0]
+
+
+def by_family(ids, per) -> dict:
+    from .metrics import aggregate
+
+    groups: dict[str, list] = {}
+    for sid, m in zip(ids, per):
+        groups.setdefault(voice_family(sid), []).append(m)
+    return {k: aggregate(v) for k, v in sorted(groups.items())}
 
 
 def evaluate_baselines(ds, ids, template_asset, fit_ids):
@@ -73,8 +88,9 @@ def evaluate_baselines(ds, ids, template_asset, fit_ids):
         t = len(seq.vertices)
         static.append(sequence_metrics(np.repeat(tmpl[None], t, 0), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
         loud.append(sequence_metrics(heuristic.predict(seq.audio, t), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
-    return {"static template": aggregate(static), "loudness → jawOpen": {**aggregate(loud), "gain": heuristic.gain,
-                                                                        "range_db": heuristic.range_db}}
+    return {"static template": {**aggregate(static), "by_voice_family": by_family(ids, static)},
+            "loudness → jawOpen": {**aggregate(loud), "by_voice_family": by_family(ids, loud),
+                                   "gain": heuristic.gain, "range_db": heuristic.range_db}}
 
 
 def run(args) -> int:
@@ -117,6 +133,11 @@ def run(args) -> int:
         results.update(evaluate_baselines(ds, ids, template_asset, fit_ids))
     print(f"\n{args.split} split of {args.data}: {len(ids)} sequences\n")
     print(markdown_table(results))
+    families = sorted({f for r in results.values() for f in r.get("by_voice_family", {})})
+    if len(families) > 1:
+        for fam in families:
+            print(f"\nvoices made by {fam}:\n")
+            print(markdown_table({k: r["by_voice_family"][fam] for k, r in results.items() if fam in r.get("by_voice_family", {})}))
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

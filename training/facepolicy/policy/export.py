@@ -225,8 +225,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     }
 
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
-    runtime = OnnxRuntime.__new__(OnnxRuntime)
-    _open_sessions(runtime, folder, cfg, tmpl)
+    runtime = OnnxRuntime.from_graphs(folder, cfg, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
     steps = []
@@ -254,18 +253,6 @@ def _window_start(cfg, c):
     from .windows import audio_window_start
 
     return audio_window_start(cfg, c)
-
-
-def _open_sessions(runtime, folder: Path, cfg, template: np.ndarray) -> None:
-    """An OnnxRuntime over graphs that have no manifest yet (used while exporting)."""
-    import onnxruntime as ort
-
-    specs = graph_specs(cfg)
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    runtime.folder, runtime.cfg, runtime.template = folder, cfg, template
-    runtime.sessions = {n: ort.InferenceSession(str(folder / specs[n]["file"]), opts, providers=["CPUExecutionProvider"])
-                        for n in specs}
 
 
 def build_manifest(model, template, folder: Path, trained: bool, golden: dict, training: dict | None) -> dict:

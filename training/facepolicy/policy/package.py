@@ -56,21 +56,35 @@ class OnnxRuntime:
     """The three ONNX graphs behind the streaming-loop runtime interface (onnxruntime, CPU)."""
 
     def __init__(self, folder: str | Path, threads: int = 2):
+        from ..template import load_template
+
+        folder = Path(folder)
+        manifest = read_manifest(folder)
+        cfg = ModelConfig.from_dict(manifest["config"])
+        template = load_template(folder / manifest["template"]["file"]).neutral
+        if template.shape != (cfg.n_vertices, 3):
+            raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {cfg.n_vertices}")
+        self._open(folder, cfg, template, {g: manifest["graphs"][g]["file"] for g in GRAPHS}, threads)
+        self.manifest = manifest
+
+    @classmethod
+    def from_graphs(cls, folder: str | Path, cfg: ModelConfig, template: np.ndarray, files: dict[str, str],
+                    threads: int = 1) -> "OnnxRuntime":
+        """Graphs that have no manifest yet (while an export writes its golden vectors)."""
+        rt = cls.__new__(cls)
+        rt._open(Path(folder), cfg, template, files, threads)
+        rt.manifest = None
+        return rt
+
+    def _open(self, folder: Path, cfg: ModelConfig, template: np.ndarray, files: dict[str, str], threads: int) -> None:
         import onnxruntime as ort
 
-        self.folder = Path(folder)
-        self.manifest = read_manifest(self.folder)
-        self.cfg = ModelConfig.from_dict(self.manifest["config"])
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
-        self.sessions = {g: ort.InferenceSession(str(self.folder / self.manifest["graphs"][g]["file"]), opts,
-                                                 providers=["CPUExecutionProvider"]) for g in GRAPHS}
-        from ..template import load_template
-
-        self.template = load_template(self.folder / self.manifest["template"]["file"]).neutral
-        if self.template.shape != (self.cfg.n_vertices, 3):
-            raise ManifestError(f"{self.folder}: template has {self.template.shape[0]} vertices, model expects {self.cfg.n_vertices}")
+        self.folder, self.cfg, self.template = folder, cfg, np.asarray(template, np.float32)
+        self.sessions = {g: ort.InferenceSession(str(folder / files[g]), opts, providers=["CPUExecutionProvider"])
+                         for g in GRAPHS}
 
     def encode_audio(self, window: np.ndarray) -> np.ndarray:
         return self.sessions["audio_encoder"].run(None, {"audio": window[None].astype(np.float32)})[0][0]

@@ -7,6 +7,8 @@ import ctypes.util
 import os
 import pickle
 import unicodedata
+import zlib
+from functools import lru_cache
 
 import numpy as np
 
@@ -18,6 +20,11 @@ INITIALIZE_PHONEME_EVENTS, INITIALIZE_PHONEME_IPA, INITIALIZE_DONT_EXIT = 0x0001
 POS_CHARACTER, CHARS_UTF8 = 1, 1
 EVENT_END_LIST, EVENT_PHONEME, EVENT_END, EVENT_MSG_TERMINATED = 0, 7, 5, 6
 PARAM_RATE, PARAM_PITCH, PARAM_RANGE = 1, 3, 4
+
+
+@lru_cache(maxsize=1)
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
 
 
 class _EventId(ctypes.Union):
@@ -87,6 +94,9 @@ class EspeakEngine:
         pid = os.fork()
         if pid == 0:  # child: synthesize, send the result or the exception, exit without cleanup
             os.close(read_fd)
+            # Breathy variants draw noise from libc's rand(), whose state is whatever this process
+            # did before: seed it from the utterance itself.
+            _libc().srand(zlib.crc32(f"{voice.name}|{text}".encode()))
             try:
                 payload = pickle.dumps(self._synthesize_here(text, voice))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the parent

@@ -1,0 +1,71 @@
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+import { describe, expect, it } from 'vitest';
+import { validateManifest } from '../../src/model/manifest';
+import { AudioStream, PolicyStream, type PolicyGraphs } from '../../src/policy/stream';
+import { MODEL_DIR } from './golden';
+import { runPython } from './python';
+
+const manifest = validateManifest(JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')), 'manifest.json');
+const V3 = manifest.vertex_count * 3;
+const zeroGraphs: PolicyGraphs = {
+  encodeAudio: async () => new Float32Array(manifest.windows.horizon * 8),
+  observe: async () => new Float32Array(manifest.windows.horizon * 8),
+  predictNoise: async (x) => new Float32Array(x.length),
+};
+
+describe('cutting audio into policy steps', () => {
+  const loop = () => new PolicyStream(manifest, new Float32Array(V3), zeroGraphs, (_k, n) => new Float32Array(n));
+
+  it('uses the reference windowing (window start, samples needed, frame count)', () => {
+    const cs = [0, 8, 16, 24, 800, 8000];
+    const ref = runPython<{ start: number[]; needed: number[]; frames: number[] }>(`
+from facepolicy.policy.config import ModelConfig
+from facepolicy.policy.windows import audio_window_start, samples_needed, frames_for_samples
+cfg = ModelConfig.from_dict(inp['config'])
+print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'needed': [samples_needed(cfg, c) for c in inp['cs']],
+                  'frames': [frames_for_samples(cfg, n) for n in inp['ns']]}))`,
+      { config: (JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as { config: unknown }).config, cs, ns: [0, 1, 533, 534, 16000, 160000, 9_600_000] });
+    const l = loop();
+    expect(cs.map((c) => l.audioWindowStart(c))).toEqual(ref.start);
+    expect(cs.map((c) => l.samplesNeeded(c))).toEqual(ref.needed);
+    expect([0, 1, 533, 534, 16000, 160000, 9_600_000].map((n) => l.framesForSamples(n))).toEqual(ref.frames);
+  });
+
+  it('gives each step the same window whether audio arrives whole or in uneven pieces', async () => {
+    const audio = Float32Array.from({ length: 3 * manifest.sample_rate }, (_, i) => Math.sin(i * 0.01) * (1 + (i % 7)));
+    const whole = new AudioStream();
+    whole.append(audio);
+    const streamed = new AudioStream();
+    const l = loop();
+    let fed = 0, piece = 0;
+    const windows: Float32Array[] = [];
+    while (l.c < l.framesForSamples(audio.length) - 1) {
+      // Feed irregular chunks (microphone batches, file reads) until this step's audio is there.
+      while (streamed.received < Math.min(audio.length, l.samplesNeeded()) ) {
+        const n = [384, 1000, 17, 4096][piece++ % 4];
+        streamed.append(audio.subarray(fed, fed + n));
+        fed = Math.min(audio.length, fed + n);
+      }
+      const w = streamed.window(l.audioWindowStart(), l.audioWindow);
+      expect([...w]).toEqual([...whole.window(l.audioWindowStart(), l.audioWindow)]);
+      windows.push(w);
+      await l.step(w);
+      streamed.discard(l.audioWindowStart()); // memory stays bounded
+    }
+    expect(windows.length).toBe(Math.ceil((l.framesForSamples(audio.length) - 1) / manifest.windows.n_act));
+    // The first window starts before the audio: zeros there, the audio after.
+    const first = whole.window(-100, 200);
+    expect(first.subarray(0, 100).every((x) => x === 0)).toBe(true);
+    expect(first[100]).toBe(audio[0]);
+  });
+
+  it('keeps only what future windows need on a long stream', () => {
+    const s = new AudioStream();
+    const chunk = new Float32Array(16000).fill(0.5);
+    for (let k = 0; k < 600; k++) { s.append(chunk); s.discard(s.received - 20000); }
+    expect(s.received).toBe(600 * 16000);
+    expect((s as unknown as { buffer: Float32Array }).buffer.length).toBeLessThan(1 << 17);
+    expect(s.window(s.received - 10, 20).subarray(0, 10).every((x) => x === 0.5)).toBe(true);
+  });
+});
