@@ -4,6 +4,8 @@ import { createReadStream, existsSync, statSync, cpSync, mkdirSync } from 'node:
 import { resolve, extname, sep } from 'node:path';
 
 const root = import.meta.dirname;
+/** The folder whose model folders are served at /models/ (FACEPOLICY_MODELS_DIR to try another). */
+export const modelsDir = resolve(root, process.env.FACEPOLICY_MODELS_DIR ?? 'models');
 
 // Cross-origin isolation is what lets onnxruntime-web use WASM threads (SharedArrayBuffer).
 const isolationHeaders = {
@@ -29,7 +31,7 @@ const contentTypes: Record<string, string> = {
 /** Directories served as-is under a URL prefix, in dev and preview, and copied into the build. */
 const staticDirs: { prefix: string; dir: string }[] = [
   // Model folders are the source of truth: a fresh export is served without rebuilding the app.
-  { prefix: '/models/', dir: resolve(root, 'models') },
+  { prefix: '/models/', dir: modelsDir },
   // KTX2Loader fetches the basis transcoder by fixed file names, so it cannot go through hashing.
   { prefix: '/vendor/basis/', dir: resolve(root, 'node_modules/three/examples/jsm/libs/basis') },
 ];

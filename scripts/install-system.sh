@@ -4,7 +4,7 @@
 # sources list lacks: we add an entry derived from the machine's own main entry.
 set -euo pipefail
 SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
-PKGS=(chromium espeak-ng libespeak-ng1 flite festival festvox-kallpc16k festvox-us-slt-hts sox libsndfile1 ffmpeg mbrola mbrola-us1 mbrola-us2 mbrola-us3 mbrola-en1 ktuberling-data)
+PKGS=(chromium espeak-ng libespeak-ng1 flite festival festvox-kallpc16k festvox-kdlpc16k festvox-rablpc16k festvox-us-slt-hts sox libsndfile1 ffmpeg mbrola mbrola-us1 mbrola-us2 mbrola-us3 mbrola-en1 mbrola-fr1 mbrola-de2 mbrola-es1 mbrola-it3 mbrola-nl2 mbrola-pl1 mbrola-br1 ktuberling-data)
 missing=()
 for p in "${PKGS[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -eq 0 ]; then echo "system packages: all present"; exit 0; fi

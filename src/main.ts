@@ -92,6 +92,7 @@ function showBackend(info: BackendInfo): void {
 async function boot(): Promise<void> {
   if (!/^[\w.-]+$/.test(modelName)) throw new FacePolicyError('model-load-failed', `"${modelName}" is not a model folder name`);
   renderer.start();
+  const t0 = performance.now();
   const base = `${import.meta.env.BASE_URL}models/${modelName}/`;
   ui.loadLabel.textContent = `Loading model "${modelName}"…`;
   model = await loadModel(base, (p) => {
@@ -99,6 +100,7 @@ async function boot(): Promise<void> {
     ui.progress.value = p.loaded;
     ui.loadLabel.textContent = `Loading model "${modelName}": ${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB`;
   });
+  const tFetched = performance.now();
   const m = model.manifest;
   ui.modelName.textContent = `${m.name}${m.trained ? '' : ' (untrained)'} · ${m.fps} fps · ${m.sample_rate / 1000} kHz`;
   const template = await renderer.load(model.template, base + m.template.file, { drivenMesh: m.template.mesh });
@@ -106,6 +108,7 @@ async function boot(): Promise<void> {
     throw new FacePolicyError('template-invalid', `${m.template.file} has ${template.vertexCount} vertices in "${m.template.mesh}", the manifest expects ${m.vertex_count}. Re-export the model.`);
   }
   rest = template.restPositions;
+  const tTemplate = performance.now();
   meter = new MouthMeter(rest, m.regions.lip);
   ui.loadLabel.textContent = 'Starting inference…';
   ui.progress.removeAttribute('value');
@@ -113,8 +116,12 @@ async function boot(): Promise<void> {
   client.events = {
     frames: (e) => {
       if (session?.streamId !== e.stream) return;
+      const size = rest!.length;
+      for (let k = 0; k < e.vertices.length / size && e.first + k < 1e6; k++) {
+        hook.frameOpenings[e.first + k] = meter!.opening(e.vertices.subarray(k * size, (k + 1) * size));
+      }
       session.onFrames(e);
-      hook.framesReceived = e.first + e.vertices.length / rest!.length;
+      hook.framesReceived = e.first + e.vertices.length / size;
       hook.steps.push({ ms: e.stepMs, rtf: e.realTimeFactor });
       ui.latency.textContent = `${e.stepMs.toFixed(0)} ms`;
       ui.rtf.textContent = e.realTimeFactor.toFixed(2);
@@ -133,6 +140,7 @@ async function boot(): Promise<void> {
     },
   };
   showBackend(client.info!);
+  hook.loadMs = { fetchAndVerify: tFetched - t0, template: tTemplate - tFetched, backend: performance.now() - tTemplate };
   const steps = supportedSteps(m);
   ui.steps.min = String(steps[0]);
   ui.steps.max = String(steps[steps.length - 1]);
@@ -174,8 +182,6 @@ renderer.onBeforeRender = () => {
   if (!session || !meter) return;
   const v = session.sample();
   renderer.setVertices(v);
-  const opening = meter.opening(v);
-  plot.push(opening * 1000);
   plot.draw();
   hook.onDisplayed(v);
 };
@@ -185,6 +191,7 @@ renderer.onBeforeRender = () => {
 setInterval(() => {
   if (!session || !meter) return;
   const opening = meter.opening(session.sample());
+  plot.push(opening * 1000); // 240 samples: the last 8 s
   hook.onSampled(session instanceof FileSession ? session.playbackTime : performance.now() / 1000, opening);
 }, 1000 / 30);
 

@@ -75,8 +75,7 @@ export async function loadTemplate(data: ArrayBuffer, url: string, opts: Templat
   geometry.setAttribute('normal', normal);
   const targets = new Map<string, Float32Array>();
   const morphs = geometry.morphAttributes.position ?? [];
-  const names = Object.entries(driven.morphTargetDictionary ?? {});
-  for (const [name, k] of names) {
+  for (const [name, k] of Object.entries(driven.morphTargetDictionary ?? {})) {
     const m = morphs[k];
     if (!m) continue;
     const d = new Float32Array(vertexCount * 3);

@@ -1,5 +1,4 @@
 import { FacePolicyError } from '../errors';
-import { ddimTimesteps } from '../policy/ddim';
 
 /**
  * The model contract (docs/model-contract.md), as the browser reads it. Everything the runtime
@@ -142,11 +141,14 @@ function validateScheduler(s: Manifest['scheduler'] | undefined, fail: (m: strin
     fail(`scheduler.alphas_cumprod must hold ${T} values in (0, 1]`);
   }
   if (!(s.final_alphas_cumprod > 0 && s.final_alphas_cumprod <= 1)) fail('scheduler.final_alphas_cumprod must be in (0, 1]');
+  // The table is what runs (contract: "read the list"); it must at least be a DDIM schedule:
+  // K distinct timesteps, descending from T - 1.
   const table = s.timesteps ?? {};
   for (const [k, ts] of Object.entries(table)) {
-    const ours = Number(k) >= 1 && Number(k) <= T ? ddimTimesteps(T, Number(k)) : null;
-    if (!ours || JSON.stringify(ours) !== JSON.stringify(ts)) {
-      fail(`scheduler.timesteps[${k}] is ${JSON.stringify(ts)}; trailing spacing gives ${JSON.stringify(ours)}`);
+    const ok = Number.isInteger(Number(k)) && Array.isArray(ts) && ts.length === Number(k) && ts[0] === T - 1 &&
+      ts.every((t, i) => Number.isInteger(t) && t >= 0 && t < T && (i === 0 || t < ts[i - 1]));
+    if (!ok) {
+      fail(`scheduler.timesteps[${k}] is ${JSON.stringify(ts)}: not ${k} descending timesteps starting at ${T - 1}`);
       break;
     }
   }

@@ -3,19 +3,16 @@
  * (alpha-bar per training timestep) comes from the manifest, so this file holds no model numbers.
  */
 
-/** Trailing spacing: t_i = round(T - i T/K) - 1, descending, first = T - 1. */
+/**
+ * Trailing spacing: t_i = floor(T - i T/K + 1/2) - 1, descending, first = T - 1. The runtime reads
+ * the manifest's table; this rule is for step counts the table does not list.
+ */
 export function ddimTimesteps(trainTimesteps: number, steps: number): number[] {
   if (!Number.isInteger(steps) || steps < 1 || steps > trainTimesteps) {
     throw new RangeError(`DDIM step count must be an integer in 1..${trainTimesteps}, got ${steps}`);
   }
   const ratio = trainTimesteps / steps;
-  return Array.from({ length: steps }, (_, i) => roundHalfEven(trainTimesteps - i * ratio) - 1);
-}
-
-/** Python's round(): halves go to the even neighbour. */
-export function roundHalfEven(x: number): number {
-  const r = Math.round(x);
-  return Math.abs(x % 1) === 0.5 && r % 2 !== 0 ? r - 1 : r;
+  return Array.from({ length: steps }, (_, i) => Math.floor(trainTimesteps - i * ratio + 0.5) - 1);
 }
 
 /**

@@ -1,4 +1,5 @@
 import type { DecodedAudio } from '../audio/wav';
+import { FacePolicyError } from '../errors';
 import { mixToMono } from '../audio/decode';
 import { StreamingResampler } from '../audio/resample';
 import { FrameTimeline } from '../face/timeline';
@@ -67,7 +68,15 @@ export class FileSession {
     template: Float32Array,
     private readonly opts: FileSessionOptions,
   ) {
-    this.context = new AudioContext({ sampleRate: audio.sampleRate, latencyHint: 'playback' });
+    if (audio.sampleRate < 3000 || audio.sampleRate > 768000) {
+      throw new FacePolicyError('audio-unsupported', `The file's sample rate, ${audio.sampleRate} Hz, is outside what browsers can play (3000 to 768000 Hz).`);
+    }
+    try {
+      // At the file's own rate the sound needs no resampling before the output device.
+      this.context = new AudioContext({ sampleRate: audio.sampleRate, latencyHint: 'playback' });
+    } catch {
+      this.context = new AudioContext({ latencyHint: 'playback' });
+    }
     this.mono = mixToMono(audio.channels);
     this.duration = this.mono.length / audio.sampleRate;
     this.resampler = new StreamingResampler(audio.sampleRate, manifest.sample_rate);

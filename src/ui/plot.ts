@@ -21,9 +21,16 @@ export class LivePlot {
     const w = canvas.width, h = canvas.height;
     ctx.clearRect(0, 0, w, h);
     if (this.count < 2) return;
-    let max = 1e-9;
-    for (let k = 0; k < this.count; k++) max = Math.max(max, Math.abs(this.values[k]));
-    const scale = (h - 14) / max;
+    // Auto-scaled, with the rest pose (0) as baseline: a closing mouth goes below it.
+    let max = 1e-9, min = 0;
+    for (let k = 0; k < this.count; k++) { max = Math.max(max, this.values[k]); min = Math.min(min, this.values[k]); }
+    const scale = (h - 16) / (max - min);
+    const base = h - 4 + min * scale;
+    ctx.strokeStyle = '#3a424c';
+    ctx.beginPath();
+    ctx.moveTo(0, base);
+    ctx.lineTo(w, base);
+    ctx.stroke();
     ctx.strokeStyle = '#6cb6ff';
     ctx.lineWidth = 1.5;
     ctx.beginPath();
@@ -31,7 +38,7 @@ export class LivePlot {
     for (let k = 0; k < this.count; k++) {
       const v = this.values[(this.head - this.count + k + n) % n];
       const x = (k / (n - 1)) * w;
-      const y = h - 4 - Math.max(0, v) * scale;
+      const y = base - v * scale;
       if (k === 0) ctx.moveTo(x, y); else ctx.lineTo(x, y);
     }
     ctx.stroke();

@@ -9,6 +9,8 @@ export class TestHook {
   error: { code: string; message: string } | null = null;
   backend: BackendInfo | null = null;
   vertexCount = 0;
+  /** Where the load time went (ms): download + sha256, template parse, sessions + warm-up. */
+  loadMs: { fetchAndVerify: number; template: number; backend: number } | null = null;
   fps = 0;
   state: 'idle' | 'buffering' | 'playing' | 'ended' | 'stopped' | 'mic' = 'idle';
   framesReceived = 0;
@@ -23,6 +25,8 @@ export class TestHook {
   decoded: { description: string; seconds: number; peak: number } | null = null;
   /** At 30 Hz during a session: playback (or page) time and the mouth opening on show. */
   trace: { t: number; opening: number }[] = [];
+  /** Mouth opening of every model frame received in the current session, by frame index. */
+  frameOpenings: number[] = [];
   /** Per policy step: wall time and real-time factor. */
   steps: { ms: number; rtf: number }[] = [];
   private latest: Float32Array | null = null;
@@ -36,6 +40,7 @@ export class TestHook {
     this.playbackTime = 0;
     this.audioSent = 0;
     this.trace = [];
+    this.frameOpenings = [0]; // frame 0 is the template
     this.steps = [];
     this.error = null;
   }

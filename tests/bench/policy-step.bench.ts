@@ -1,16 +1,17 @@
-import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
+import { mkdirSync, writeFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { test } from '@playwright/test';
 import { chromiumArgs } from '../../playwright.config';
-import { dropFile, fixture, hook, waitReady } from '../e2e/helpers';
+import { dropFile, fixture, hook, manifestJson, waitReady } from '../e2e/helpers';
 
 // Wall time of whole policy steps (audio encoder + perception + K denoiser calls + inverse +
 // accumulate) in the inference worker, in headless Chromium, streaming a 5.8 s espeak-ng file.
 // WebGPU here is SwiftShader (software): timed once at K = 1 for completeness, not for speed.
 
-const manifest = JSON.parse(readFileSync(resolve(import.meta.dirname, '../../models/default/manifest.json'), 'utf8'));
+const manifest = manifestJson();
 const stepSeconds = manifest.windows.n_act / manifest.fps;
 const rows: string[] = [];
+const loads: string[] = [];
 const results: unknown[] = [];
 
 function stats(ms: number[]) {
@@ -34,7 +35,9 @@ test('policy step timings', async ({ page }) => {
     await page.waitForFunction(() => (window as any).__facepolicy.state === 'ended', null, { timeout: 600_000 });
     const h = await hook(page);
     const s = stats(h.steps.slice(1).map((x) => x.ms)); // the first step includes ramp-up
-    const row = { ...c, backendInUse: h.backend?.backend, threadsInUse: h.backend?.threads, ...s, rtf: s.median / 1000 / stepSeconds, stalls: h.stalls };
+    const load = h.loadMs!;
+    loads.push(`| ${h.backend?.backend} | ${h.backend?.threads} | ${load.fetchAndVerify.toFixed(0)} | ${load.template.toFixed(0)} | ${load.backend.toFixed(0)} |`);
+    const row = { ...c, load, backendInUse: h.backend?.backend, threadsInUse: h.backend?.threads, ...s, rtf: s.median / 1000 / stepSeconds, stalls: h.stalls };
     results.push(row);
     rows.push(`| ${row.backendInUse} | ${row.threadsInUse} | ${c.k} | ${s.n} | ${s.median.toFixed(1)} | ${s.p90.toFixed(1)} | ${s.min.toFixed(1)} | ${row.rtf.toFixed(2)} | ${h.stalls} |`);
   }
@@ -43,6 +46,11 @@ test('policy step timings', async ({ page }) => {
     '| backend | threads | K | steps | median ms | p90 ms | min ms | RTF (median) | playback stalls |',
     '|---|---|---|---|---|---|---|---|---|',
     ...rows,
+    '',
+    'model load (ms): download + sha256 of graphs and template, template parse, sessions + warm-up run',
+    '| backend | threads | fetch + verify | template | sessions + warm-up |',
+    '|---|---|---|---|---|',
+    ...loads,
   ].join('\n');
   console.log(`\n${table}\n`);
   const out = resolve(import.meta.dirname, '../../bench-results');

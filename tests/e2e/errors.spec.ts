@@ -1,7 +1,5 @@
 import { expect, test } from '@playwright/test';
-import { readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
-import { dropFile, fixture, hook, waitReady } from './helpers';
+import { dropFile, fixture, hook, manifestJson, waitReady } from './helpers';
 
 test.describe('bad audio files show the right message', () => {
   const cases: [string, string, RegExp][] = [
@@ -33,7 +31,7 @@ test('a missing model folder says what is missing', async ({ page }) => {
 });
 
 test('a model file that fails its hash check is refused', async ({ page }) => {
-  const manifest = JSON.parse(readFileSync(resolve(import.meta.dirname, '../../models/default/manifest.json'), 'utf8'));
+  const manifest = manifestJson();
   const file = manifest.graphs.denoiser.file;
   await page.route(`**/models/default/${file}`, async (route) => {
     const res = await route.fetch();

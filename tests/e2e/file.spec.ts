@@ -27,22 +27,37 @@ test('a dropped WAV plays and moves the mouth in sync with the speech', async ({
   const h = await hook(page);
   expect(h.error).toBeNull();
   const seconds = audio.samples.length / audio.rate;
-  expect(h.framesReceived).toBeGreaterThanOrEqual(Math.ceil(seconds * h.fps));
-  const trace = h.trace.filter((p) => p.t > 0 && p.t < seconds);
-  expect(trace.length).toBeGreaterThan(2 * seconds); // sampled at 30 Hz, if the machine keeps up
-  const silent = trace.filter((p) => p.t < 0.8).map((p) => Math.abs(p.opening));
-  const speaking = trace.filter((p) => p.t > 1.2).map((p) => p.opening);
+  const n = Math.ceil(seconds * h.fps);
+  expect(h.framesReceived).toBeGreaterThanOrEqual(n);
+
+  // The model's frames follow the voice: frame k belongs to time k / fps.
+  const frames = Array.from({ length: n - 1 }, (_, i) => ({ t: (i + 1) / h.fps, opening: h.frameOpenings[i + 1] }));
+  const silent = frames.filter((f) => f.t < 0.8).map((f) => Math.abs(f.opening));
+  const speaking = frames.filter((f) => f.t > 1.2).map((f) => f.opening);
   const maxSpeaking = Math.max(...speaking);
   expect(maxSpeaking).toBeGreaterThan(1e-3); // the jaw opens by a millimetre or more
   expect(Math.max(...silent)).toBeLessThan(0.25 * maxSpeaking); // and stays still in the silence
   // In sync: mouth opening follows loudness best at (nearly) zero lag.
-  const corrAt = (lag: number) => pearson(trace.map((p) => p.opening), trace.map((p) => envelopeAt(audio, p.t - lag)));
+  const corrAt = (lag: number) => pearson(frames.map((f) => f.opening), frames.map((f) => envelopeAt(audio, f.t - lag)));
   const lags = [-0.3, -0.2, -0.1, -0.05, 0, 0.05, 0.1, 0.2, 0.3];
   const corr = lags.map(corrAt);
-  test.info().annotations.push({ type: 'sync', description: lags.map((l, i) => `${l}s:${corr[i].toFixed(2)}`).join(' ') });
   const best = lags[corr.indexOf(Math.max(...corr))];
+  const summary = lags.map((l, i) => `${l}s:${corr[i].toFixed(2)}`).join(' ');
+  test.info().annotations.push({ type: 'sync', description: summary });
+  console.log(`mouth opening vs loudness, correlation by lag: ${summary}; max opening ${(maxSpeaking * 1000).toFixed(1)} mm, in silence ${(Math.max(...silent) * 1000).toFixed(2)} mm`);
   expect(corrAt(0)).toBeGreaterThan(0.3);
   expect(Math.abs(best)).toBeLessThanOrEqual(0.1);
+
+  // And the screen shows each frame when its sound plays: what was on show at playback time t
+  // is the model's frame at t * fps (interpolated).
+  const shown = h.trace.filter((p) => p.t > 0.1 && p.t < seconds - 0.1);
+  expect(shown.length).toBeGreaterThan(2 * seconds); // sampled at 30 Hz, if the machine keeps up
+  const frameAt = (t: number) => {
+    const x = t * h.fps, i = Math.floor(x), f = x - i;
+    return h.frameOpenings[i] * (1 - f) + (h.frameOpenings[i + 1] ?? h.frameOpenings[i]) * f;
+  };
+  const errors = shown.map((p) => Math.abs(p.opening - frameAt(p.t))).sort((a, b) => a - b);
+  expect(errors[Math.floor(errors.length / 2)]).toBeLessThan(0.05 * maxSpeaking);
 });
 
 test('the file picker takes other formats the browser decodes', async ({ page }) => {
@@ -69,8 +84,9 @@ test('a ten-minute file streams through the model step by step', async ({ page }
   const h = await hook(page);
   expect(h.decoded!.seconds).toBeGreaterThan(600);
   expect(h.error).toBeNull();
-  // The model has seen what playback needs plus a bounded lead, not the whole file.
-  expect(h.audioSent).toBeLessThan(h.playbackTime + 8);
+  // The model has seen what playback needs plus a bounded lead (6 s of animation, the model's
+  // look-ahead and a step in flight), not the whole file.
+  expect(h.audioSent).toBeLessThan(h.playbackTime + 10);
   expect(h.framesReceived / h.fps).toBeLessThan(h.playbackTime + 8);
   expect(h.framesReceived / h.fps).toBeGreaterThan(h.playbackTime);
   await page.locator('#stop').click();

@@ -6,6 +6,10 @@ import type { TestHook } from '../../src/ui/test-hook';
 export const FIXTURES = resolve(import.meta.dirname, '../../build/test-fixtures');
 export const fixture = (name: string) => resolve(FIXTURES, name);
 
+/** The default model folder the server serves (FACEPOLICY_MODELS_DIR moves it, as in vite.config.ts). */
+export const MODEL_DIR = resolve(import.meta.dirname, '../..', process.env.FACEPOLICY_MODELS_DIR ?? 'models', 'default');
+export const manifestJson = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8'));
+
 /** Chromium flags for a fake capture device that plays the espeak-ng sentence as the microphone. */
 export const fakeDevice = ['--use-fake-device-for-media-stream', `--use-file-for-fake-audio-capture=${fixture('speech_48k.wav')}`];
 

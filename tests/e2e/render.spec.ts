@@ -43,3 +43,41 @@ test('the golden streaming run passes in the browser (WASM)', async ({ page }) =
   expect(result.maxError).toBeLessThanOrEqual(result.tolerance);
   expect(result.passed).toBe(true);
 });
+
+test('a deformed head renders through the vertex path: the template\'s jawOpen pose opens the mouth', async ({ page }) => {
+  // The same setVertices path the model drives, fed with the template's own jawOpen target:
+  // positions, normals and the lower teeth must all follow.
+  const mouth = async (url: string) => {
+    await page.goto(url);
+    await waitReady(page);
+    const png = await page.locator('#face').screenshot({ path: test.info().outputPath(`${url.includes('pose') ? 'open' : 'rest'}.png`) });
+    return { png, opening: (await hook(page)).mouthOpening };
+  };
+  const rest = await mouth('/');
+  const open = await mouth('/?pose=jawOpen:0.6');
+  await expect(page.locator('#message')).toHaveAttribute('data-code', 'pose');
+  expect(open.opening).toBeGreaterThan(5e-3); // millimetres of opening, from the lip vertices
+  // The lower part of the face changes visibly; the forehead does not.
+  const diff = await page.evaluate(async ([a, b]) => {
+    const load = async (png: number[]) => {
+      const img = await createImageBitmap(new Blob([new Uint8Array(png)], { type: 'image/png' }));
+      const g = new OffscreenCanvas(img.width, img.height).getContext('2d')!;
+      g.drawImage(img, 0, 0);
+      return g.getImageData(0, 0, img.width, img.height);
+    };
+    const [x, y] = [await load(a), await load(b)];
+    const band = (from: number, to: number) => {
+      let changed = 0, n = 0;
+      for (let r = Math.floor(x.height * from); r < x.height * to; r++) {
+        for (let c = Math.floor(x.width * 0.3); c < x.width * 0.7; c++, n++) {
+          const i = (r * x.width + c) * 4;
+          if (Math.abs(x.data[i] - y.data[i]) + Math.abs(x.data[i + 1] - y.data[i + 1]) + Math.abs(x.data[i + 2] - y.data[i + 2]) > 40) changed++;
+        }
+      }
+      return changed / n;
+    };
+    return { forehead: band(0.2, 0.35), mouth: band(0.7, 0.9) };
+  }, [[...rest.png], [...open.png]]);
+  expect(diff.mouth).toBeGreaterThan(0.05);
+  expect(diff.forehead).toBeLessThan(0.01);
+});

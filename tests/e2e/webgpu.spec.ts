@@ -1,8 +1,6 @@
 import { expect, test } from '@playwright/test';
-import { readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
 import { chromiumArgs } from '../../playwright.config';
-import { dropFile, fixture, hook, waitReady } from './helpers';
+import { dropFile, fixture, hook, manifestJson, waitReady } from './helpers';
 
 // SwiftShader's software WebGPU adapter: correct but 60-100x slower than WASM, so these tests
 // check correctness and the fallback, never speed, and keep the work small.
@@ -21,7 +19,9 @@ test('on a WebGPU adapter the golden run passes, and a lost device falls back to
   expect(result.backend.backend).toBe('webgpu');
   expect(result.maxError).toBeLessThanOrEqual(result.tolerance);
 
-  // Stream a file, lose the GPU after the first step: the face carries on from where it was.
+  // Stream a file (one DDIM step: software WebGPU is slow), lose the GPU after the first policy
+  // step: the face carries on from where it was.
+  await page.locator('#steps').fill('1');
   await dropFile(page, fixture('speech_22k.wav'));
   await page.waitForFunction(() => (window as any).__facepolicy.framesReceived > 0, null, { timeout: 120_000 });
   const before = await hook(page);
@@ -37,6 +37,6 @@ test('on a WebGPU adapter the golden run passes, and a lost device falls back to
   expect(h.backend?.fallbackReason).toMatch(/WebGPU/);
   // Every frame of the file arrived, counted from the same stream: nothing restarted at frame 1.
   expect(h.framesReceived).toBeGreaterThanOrEqual(Math.ceil(h.decoded!.seconds * h.fps));
-  const nAct = JSON.parse(readFileSync(resolve(import.meta.dirname, '../../models/default/manifest.json'), 'utf8')).windows.n_act;
+  const nAct = manifestJson().windows.n_act;
   expect(h.steps.length).toBe(Math.ceil((h.framesReceived - 1) / nAct));
 });

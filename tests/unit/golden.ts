@@ -1,7 +1,8 @@
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 
-export const MODEL_DIR = resolve(import.meta.dirname, '../../models/default');
+// The default model, or the one in $FACEPOLICY_MODELS_DIR/default (as the dev server serves it).
+export const MODEL_DIR = resolve(import.meta.dirname, '../..', process.env.FACEPOLICY_MODELS_DIR ?? 'models', 'default');
 
 export interface GoldenTensor { file: string; dtype: 'float32' | 'int64'; shape: number[] }
 export interface GoldenIndex {

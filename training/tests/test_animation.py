@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from facepolicy.animation import SpeakerStyle, UpperFaceModel, animate, viseme_segments
 from facepolicy.animation.coarticulation import blend, frame_times, viseme_track
 from facepolicy.datasets.base import VISEME_CLASSES, VISEME_ID

@@ -8,12 +8,14 @@ import unicodedata
 import numpy as np
 import pytest
 import soundfile as sf
-
 from facepolicy.corpus.generate import generate
 from facepolicy.corpus.splits import assign_splits
 from facepolicy.corpus.text import ENGLISH, OTHER, english_sentence
 from facepolicy.corpus.voices import voice_plan
 from facepolicy.speech.base import Voice
+from facepolicy.speech.festival import FestivalEngine
+
+REAL_BATCH = FestivalEngine.synthesize_many
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +97,25 @@ def test_failed_utterance_is_recorded_not_silently_dropped(tmp_path, monkeypatch
     assert "utterance flite-rms/0000 left out" in capsys.readouterr().err
     assert not any(k.startswith("flite-rms/") for k in m["sequences"])
     assert any(k.startswith("flite-slt/") for k in m["sequences"])
+
+
+def test_a_failing_batch_is_redone_one_by_one(tmp_path, monkeypatch):
+    from facepolicy.speech.base import SynthesisError
+
+    singles = []
+
+    def flaky_batch(self, texts, voice):
+        if len(texts) > 1:
+            raise SynthesisError("festival: one utterance of the batch wrote no output")
+        singles.append(texts[0])
+        if len(singles) == 1:
+            raise SynthesisError("festival: this text is unspeakable")
+        return REAL_BATCH(self, texts, voice)
+
+    monkeypatch.setattr(FestivalEngine, "synthesize_many", flaky_batch)
+    m = generate(tmp_path / "c", "tiny", seed=0, workers=1, progress=False, engines={"festival"})
+    assert len(singles) == 2 and set(m["failed"]) == {"festival-kal_diphone/0000"}
+    assert list(m["sequences"]) == ["festival-kal_diphone/0001"]
 
 
 def test_existing_output_is_not_overwritten(tiny):

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-
 from facepolicy.datasets import DatasetError, FaceDataset, Sequence, augment, open_dataset
 from facepolicy.datasets.augment import AugmentConfig, change_speed
 from facepolicy.datasets.restricted_pickle import RefusedPickle, load_pickle
@@ -231,3 +230,20 @@ def test_generated_corpus_loads_through_the_interface(tmp_path):
         ds[ids["test"][0]]
     with pytest.raises(ValueError, match="unknown split"):
         ds.ids("training")
+
+
+def test_real_recorded_words_for_checking_lip_sync():
+    from facepolicy.datasets.realwords import DEFAULT_ROOT
+
+    if not DEFAULT_ROOT.is_dir():
+        pytest.skip("Debian package ktuberling-data is not installed")
+    ds = open_dataset(DEFAULT_ROOT)
+    assert isinstance(ds, FaceDataset) and ds.ids("train") == [] and len(ds.ids("test")) >= 50
+    s = ds["pizzeria_pepperoni"]
+    assert [p for _, _, p in s.phones if p][:3] == ["p", "ɛ", "p"]
+    assert abs(len(s.audio) / 16000 * 30 - len(s.vertices)) <= 1
+    # The real /p/ onsets are where the recording gets loud, and the face is closed there.
+    first_p = next(a for a, _, p in s.phones if p == "p")
+    onset = np.flatnonzero(np.abs(s.audio) > 0.1 * np.abs(s.audio).max())[0] / 16000
+    assert abs(first_p - onset) < 0.12
+    assert s.viseme_ids[int(first_p * 30) + 1] == 1  # PP

@@ -130,3 +130,13 @@ def test_altered_folder_is_refused(exported, tmp_path):
     (copy / "denoiser.onnx").unlink()
     with pytest.raises(ManifestError, match="missing"):
         read_manifest(copy)
+
+
+def test_ddim_timesteps_trailing_rule():
+    assert ddim_timesteps(100, 4) == [99, 74, 49, 24]
+    assert ddim_timesteps(100, 1) == [99]
+    assert ddim_timesteps(100, 100) == list(range(99, -1, -1))
+    # Halves round up (JavaScript's Math.round), not to even: 100 - 3 * 12.5 = 62.5 -> 63 -> t = 62.
+    assert ddim_timesteps(100, 8)[3] == 62
+    with pytest.raises(ValueError, match="1..100"):
+        ddim_timesteps(100, 0)

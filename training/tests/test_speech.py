@@ -5,7 +5,6 @@ import shutil
 
 import numpy as np
 import pytest
-
 from facepolicy.speech.base import EngineUnavailable, SynthesisError, Voice, fill_gaps
 from facepolicy.speech.espeak import phones_from_events
 from facepolicy.speech.festival import parse_segs
@@ -13,6 +12,7 @@ from facepolicy.speech.flite import parse_psdur
 from facepolicy.speech.mbrola import parse_pho
 from facepolicy.speech.phones import UnknownPhone
 from facepolicy.speech.timing import move_stop_onsets
+
 
 def same(phones, expected):
     assert [p for _, _, p in phones] == [p for _, _, p in expected]
@@ -33,6 +33,15 @@ def test_parse_pho_accumulates_durations_and_maps_sampa():
         parse_pho("b\n")
 
 
+def test_parse_pho_uses_each_databases_sampa():
+    # 'R' is uvular in French, 'r' a tap in Spanish; unknown symbols name the database.
+    assert [p for _, _, p in parse_pho("R 50\na~ 80\n", "fr1")] == ["ʁ", "ɑ̃"]
+    assert [p for _, _, p in parse_pho("r 50\nrr 80\n", "es1")] == ["ɾ", "r"]
+    assert [p for _, _, p in parse_pho("R 50\n", "us1")] == ["ɹ"]
+    with pytest.raises(UnknownPhone, match="mbrola de2"):
+        parse_pho("a~~ 50\n", "de2")
+
+
 def test_parse_psdur_reads_end_times():
     assert same(parse_psdur("pau:0.193 b:0.217 aa:0.428 pau:0.6"),
                 [(0.0, 0.193, ""), (0.193, 0.217, "b"), (0.217, 0.428, "ɑ"), (0.428, 0.6, "")])
@@ -47,6 +56,12 @@ def test_parse_segs_reads_festival_xlabel():
     assert same(parse_segs(segs), [(0.0, 0.22, ""), (0.22, 0.3127, "b"), (0.3127, 0.4322, "ɑ")])
     with pytest.raises(SynthesisError, match="header"):
         parse_segs("0.1 100 pau\n")
+
+
+def test_parse_segs_reads_british_mrpa_vowels():
+    segs = "#\n0.1 100 #\n0.2 100 k\n0.3 100 uh\n0.4 100 p\n"
+    assert [p for _, _, p in parse_segs(segs, mrpa=True)] == ["", "k", "ʌ", "p"]  # "cup"
+    assert [p for _, _, p in parse_segs(segs.replace("uh", "uh"))][2] == "ʊ"  # ARPAbet "book" vowel
 
 
 def test_espeak_events_become_contiguous_phones():
@@ -121,8 +136,26 @@ def test_mbrola_timings_come_from_the_pho_file(voice):
     e = _engine(MbrolaEngine)
     s = e.synthesize(TEXT, Voice("mbrola", voice, "en", voice))
     _check_speech(s, {"b", "m", "ʃ", "ʒ"})
+    if voice == "en1":
+        return
     with pytest.raises(EngineUnavailable, match="mbrola-zz9"):
         e.synthesize("hi", Voice("mbrola", "zz9", "en", "x"))
+
+
+@pytest.mark.parametrize("db,lang,text,expect", [
+    ("fr1", "fr", "Le boulanger chantait en préparant les croissants.", {"b", "ʃ", "ʁ", "ɑ̃"}),
+    ("de2", "de", "Möchtest du noch ein Stück Apfelkuchen mit Sahne?", {"m", "p", "f", "x", "ʏ"}),
+    ("pl1", "pl", "Szczęśliwy żółw chrząszcz brzmi w trzcinie.", {"ʂ", "ʐ", "b", "m"}),
+])
+def test_mbrola_other_languages(db, lang, text, expect):
+    from facepolicy.speech.mbrola import MbrolaEngine
+
+    e = _engine(MbrolaEngine)
+    try:
+        s = e.synthesize(text, Voice("mbrola", db, lang, db))
+    except EngineUnavailable as exc:
+        pytest.skip(str(exc))
+    _check_speech(s, expect)
 
 
 @pytest.mark.parametrize("voice", ["slt", "kal"])
@@ -159,7 +192,7 @@ def test_missing_program_names_the_package(monkeypatch):
 def test_pocketsphinx_alignment_becomes_ipa_phones():
     from types import SimpleNamespace as NS
 
-    from facepolicy.speech.piper import phones_from_alignment, words_for_alignment
+    from facepolicy.speech.align import phones_from_alignment, words_for_alignment
 
     word = lambda name, *phones: [NS(name=n, start=s, duration=d) for n, s, d in phones]  # noqa: E731
     alignment = [word("<sil>", ("SIL", 0, 25)), word("bob", ("B", 25, 4), ("AA", 29, 10), ("B", 39, 6))]

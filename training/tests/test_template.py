@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pygltflib
 import pytest
-
 from facepolicy.template import build_template, default_glb, load_template
 from facepolicy.template.arkit import ARKIT_INDEX, ARKIT_NAMES
 from facepolicy.template.gltf import GltfError

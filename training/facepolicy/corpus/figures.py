@@ -25,7 +25,8 @@ def _parts(template_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def draw_face(ax, head: np.ndarray, faces: np.ndarray, extra: list[tuple[np.ndarray, np.ndarray, tuple]], crop: float = 0.13):
+def draw_face(ax, head: np.ndarray, faces: np.ndarray, extra: list[tuple[np.ndarray, np.ndarray, tuple]],
+              xlim=(-0.104, 0.104), ylim=(-0.13, 0.078)):
     """Flat-shaded front view (painter's algorithm), light from the upper front."""
     from matplotlib.collections import PolyCollection
 
@@ -43,8 +44,8 @@ def draw_face(ax, head: np.ndarray, faces: np.ndarray, extra: list[tuple[np.ndar
     polys, colours, depth = np.concatenate(polys), np.concatenate(colours), np.concatenate(depth)
     order = np.argsort(depth)
     ax.add_collection(PolyCollection(polys[order], facecolors=colours[order], edgecolors="none"))
-    ax.set_xlim(-crop * 0.8, crop * 0.8)
-    ax.set_ylim(-crop, crop * 0.6)
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
     ax.set_aspect("equal")
     ax.axis("off")
 
@@ -90,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     ax.plot(t, weights[:, ARKIT_INDEX["mouthClose"]], label="mouthClose", lw=2)
     ax.plot(t, weights[:, ARKIT_INDEX["mouthPucker"]], label="mouthPucker", lw=1.2, alpha=0.8)
     ax.plot(t, weights[:, ARKIT_INDEX["mouthFunnel"]], label="mouthFunnel", lw=1.2, alpha=0.8)
-    top = max(0.5, float(weights[:, ARKIT_INDEX["jawOpen"]].max()) * 1.15)
+    shown = [ARKIT_INDEX[k] for k in ("jawOpen", "mouthClose", "mouthPucker", "mouthFunnel")]
+    top = float(weights[:, shown].max()) * 1.4 + 0.02
     for s, e, ph in seq.phones:
         bil = ph[:1] in ("p", "b", "m")
         if bil:
@@ -115,11 +117,15 @@ def main(argv: list[str] | None = None) -> int:
     parts = _parts(ds.root / ds.manifest["template"]["dir"])
     extra = [(parts[n][0], parts[n][1], (0.95, 0.95, 0.95) if n == "teeth" else (0.25, 0.2, 0.18))
              for n in ("eyeLeft", "eyeRight", "teeth") if n in parts]
-    fig, axes = plt.subplots(1, len(picks), figsize=(3 * len(picks), 3.6))
-    for ax, (label, f) in zip(axes, picks.items()):
-        draw_face(ax, seq.vertices[f], ds.template_asset.faces, extra)
+    fig, axes = plt.subplots(2, len(picks), figsize=(3 * len(picks), 5.6), gridspec_kw={"height_ratios": [3, 1.6]})
+    lip = seq.vertices[0][ds.lip]
+    cx, cy = float(lip[:, 0].mean()), float(lip[:, 1].mean())
+    for k, (label, f) in enumerate(picks.items()):
+        draw_face(axes[0, k], seq.vertices[f], ds.template_asset.faces, extra)
+        draw_face(axes[1, k], seq.vertices[f], ds.template_asset.faces, extra,  # the mouth, closer
+                  xlim=(cx - 0.04, cx + 0.04), ylim=(cy - 0.022, cy + 0.018))
         phone = next((p for s, e, p in seq.phones if s <= t[f] < e), "")
-        ax.set_title(f"{label}\nframe {f}, /{phone}/", fontsize=9)
+        axes[0, k].set_title(f"{label}\nframe {f}, /{phone}/", fontsize=9)
     fig.suptitle(f"{sid}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "corpus-frames.png", dpi=110)

@@ -90,9 +90,13 @@ def run_chunk(task: tuple[dict, list[tuple[int, str]], int, str]) -> dict:
     try:
         engine = engine_for(voice.engine)
         texts = [t for _, t in items]
+        speeches = None
         if hasattr(engine, "synthesize_many"):
-            speeches = engine.synthesize_many(texts, voice)
-        else:
+            try:
+                speeches = engine.synthesize_many(texts, voice)
+            except SynthesisError:
+                speeches = None  # one bad utterance spoils a batch: redo them one by one below
+        if speeches is None:
             speeches = []
             for k, t in items:
                 try:

@@ -268,7 +268,7 @@ def utterance_texts(language: str, count: int, rng: np.random.Generator, vocabul
                     max_sentences: int = 2) -> list[str]:
     """`count` texts of one or two sentences; English mixes hand-written and composed sentences.
     With a vocabulary, sentences using other words are drawn again."""
-    from ..speech.piper import words_for_alignment
+    from ..speech.align import words_for_alignment
 
     out = []
     while len(out) < count:

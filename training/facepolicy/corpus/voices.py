@@ -54,10 +54,15 @@ def voice_plan(size: str) -> list[tuple[Voice, int]]:
     for db in ("us1", "us2", "us3", "en1"):
         lang = "en-gb" if db == "en1" else "en-us"
         plan.append((_other("mbrola", db, lang), 90))
+    # The other languages through a second engine too, so that they are not all espeak's sound.
+    for db, lang in (("fr1", "fr"), ("de2", "de"), ("es1", "es"), ("it3", "it"), ("nl2", "nl"), ("pl1", "pl"), ("br1", "pt-BR")):
+        plan.append((_other("mbrola", db, lang), 35))
     for name, lang in (("slt", "en-us"), ("rms", "en-us"), ("awb", "en-gb-scotland"), ("kal16", "en-us")):
         plan.append((_other("flite", name, lang), 130))
     plan.append((_other("flite", "kal", "en-us", stretch=1.1), 40))  # 8 kHz: a telephone-band voice
     plan.append((_other("festival", "kal_diphone", "en-us"), 130))
     plan.append((_other("festival", "cmu_us_slt_arctic_hts", "en-us"), 130))
+    plan.append((_other("festival", "rab_diphone", "en-gb"), 90))
+    plan.append((_other("festival", "ked_diphone", "en-us"), 90))
     plan.append((_other("piper", "joe", "en-us"), 220))  # the one neural voice: closest to real speech
     return plan

@@ -85,13 +85,16 @@ def detect_kind(root: Path) -> str:
         raise DatasetError(
             f"{root / 'templates.pkl'}: template vertex counts {sorted(counts)} match neither VOCASET "
             "(5023) nor BIWI (23370); pass kind='vocaset' or kind='biwi' explicitly")
+    if any(root.glob("*.ogg")):
+        return "realwords"  # recordings without face data: real voices for checking (realwords.py)
     raise DatasetError(
         f"{root}: not a dataset folder (expected manifest.json of a facepolicy corpus, or wav/, "
         "vertices_npy/ and templates.pkl of the VOCASET/BIWI layout)")
 
 
 def open_dataset(root: str | Path, kind: str = "auto") -> FaceDataset:
-    """Open a dataset folder: 'facepolicy' (our generated corpus), 'vocaset' or 'biwi'."""
+    """Open a dataset folder: 'facepolicy' (our generated corpus), 'vocaset' or 'biwi'; also
+    'realwords', real recorded words for checking lip sync on real voices (test split only)."""
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"{root}: dataset folder does not exist")
@@ -105,4 +108,8 @@ def open_dataset(root: str | Path, kind: str = "auto") -> FaceDataset:
         from .faceformer import FaceFormerDataset
 
         return FaceFormerDataset(root, kind)
-    raise ValueError(f"unknown dataset kind {kind!r}; expected auto, facepolicy, vocaset or biwi")
+    if kind == "realwords":
+        from .realwords import RealWordsDataset
+
+        return RealWordsDataset(root)
+    raise ValueError(f"unknown dataset kind {kind!r}; expected auto, facepolicy, vocaset, biwi or realwords")

@@ -16,7 +16,10 @@ def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vert
     n0 = first_horizon_frame(cfg, c)
     # x^{n_0} .. x^{n_0 + H}: the observed history, then the states the horizon's actions reach.
     states = padded_states(vertices, template, n0, cfg.horizon + 1)
-    acts = A.actions_from_vertices(states, template, cfg.eps, cfg.beta, cfg.leak)
+    if cfg.representation == "vertex":  # ablation: the horizon's states themselves, as offsets
+        acts = ((states[1:] - template) * cfg.eps).astype(np.float32)
+    else:
+        acts = A.actions_from_vertices(states, template, cfg.eps, cfg.beta, cfg.leak)
     frames = np.arange(n0, n0 + cfg.horizon) + 1  # action a^n produces the mouth shape of frame n+1
     if visemes is None:
         vis = np.full(cfg.horizon, -1, np.int64)
@@ -53,6 +56,6 @@ class SequencePool:
         for _ in range(batch_size):
             seq = self.items[int(self.rng.integers(len(self.items)))]
             t = seq.vertices.shape[0]
-            c = int(self.rng.integers(0, max(t - 1, 1)))
+            c = 0 if cfg.whole_sequence else int(self.rng.integers(0, max(t - 1, 1)))
             examples.append(make_example(cfg, template, seq.audio, seq.vertices, seq.viseme_ids, c))
         return {k: np.stack([e[k] for e in examples]) for k in examples[0]}

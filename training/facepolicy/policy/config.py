@@ -48,6 +48,20 @@ class ModelConfig:
     # diffusion
     train_timesteps: int = 100
     inference_steps: int = 4
+    # Ablations (facepolicy.report); the defaults are the paper's model (see `exportable`).
+    # "action": denoise actions and accumulate them; "vertex": denoise the horizon's vertex
+    # offsets from the template, (x - template) * eps, directly (the paper's "w/o action").
+    representation: str = "action"
+    # "diffusion": DDIM over the denoiser; "regression": the same network called once with its
+    # noisy input fixed at zero, trained on the clean target (deterministic baseline).
+    decoder: str = "diffusion"
+    # Plain diffusion over the whole sequence (the paper's "w/o diffusion policy"): training
+    # windows start at frame 0; use with n_obs = 1, n_act = horizon >= the longest clip.
+    whole_sequence: bool = False
+    # weights of L_diff, L_rec, L_vel (paper eq. 9)
+    loss_diff: float = 1.0
+    loss_rec: float = 2.0
+    loss_vel: float = 0.5
 
     def __post_init__(self):
         if self.n_obs < 1 or self.n_act < 1 or self.n_obs - 1 + self.n_act > self.horizon:
@@ -63,6 +77,21 @@ class ModelConfig:
             raise ValueError(f"audio_encoder must be 'scratch' or 'hubert', got {self.audio_encoder!r}")
         if self.audio_encoder == "hubert" and not self.hubert_dir:
             raise ValueError("audio_encoder 'hubert' needs hubert_dir: a local folder with config.json and weights")
+        if self.representation not in ("action", "vertex"):
+            raise ValueError(f"representation must be 'action' or 'vertex', got {self.representation!r}")
+        if self.decoder not in ("diffusion", "regression"):
+            raise ValueError(f"decoder must be 'diffusion' or 'regression', got {self.decoder!r}")
+        if self.whole_sequence and (self.n_obs != 1 or self.n_act != self.horizon):
+            raise ValueError(f"whole_sequence needs n_obs = 1 and n_act = horizon, got n_obs={self.n_obs}, "
+                             f"n_act={self.n_act}, horizon={self.horizon}")
+        if min(self.loss_diff, self.loss_rec, self.loss_vel) < 0 or self.loss_diff + self.loss_rec + self.loss_vel <= 0:
+            raise ValueError("loss weights must be >= 0 and not all zero")
+
+    @property
+    def exportable(self) -> bool:
+        """Whether the model contract (actions, DDIM) describes this model: the ablations with
+        another representation or decoder run in Python only."""
+        return self.representation == "action" and self.decoder == "diffusion"
 
     @property
     def action_channels(self) -> int:

@@ -25,11 +25,11 @@ def alphas_cumprod(train_timesteps: int) -> np.ndarray:
 
 
 def ddim_timesteps(train_timesteps: int, steps: int) -> list[int]:
-    """Trailing spacing: t_i = round(T - i*T/K) - 1, i = 0..K-1 (descending, first = T-1)."""
+    """Trailing spacing: t_i = floor(T - i*T/K + 1/2) - 1, i = 0..K-1 (descending, first = T-1).
+    (floor(x + 1/2), not Python's round(), which rounds halves to even: JavaScript cannot.)"""
     if not 1 <= steps <= train_timesteps:
         raise ValueError(f"DDIM step count must be in 1..{train_timesteps}, got {steps}")
-    ratio = train_timesteps / steps
-    return [int(round(train_timesteps - i * ratio)) - 1 for i in range(steps)]
+    return [math.floor(train_timesteps - i * train_timesteps / steps + 0.5) - 1 for i in range(steps)]
 
 
 def ddim_step(sample: np.ndarray, eps_hat: np.ndarray, t: int, t_prev: int, acp: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
+    p.add_argument("--stride", type=int, default=1, help="evaluate every Nth sequence (a quick, still mixed subset)")
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--template", default=None,
                    help="template folder for the jawOpen heuristic (default: the model's or build/template)")
@@ -106,7 +107,8 @@ def run(args) -> int:
 
     torch.set_num_threads(args.threads)
     ds = open_dataset(args.data)
-    ids = ds.ids(args.split)[: args.limit] if args.limit else ds.ids(args.split)
+    ids = ds.ids(args.split)[:: args.stride]
+    ids = ids[: args.limit] if args.limit else ids
     if not ids:
         raise SystemExit(f"{args.data}: split {args.split!r} is empty")
     if args.model:

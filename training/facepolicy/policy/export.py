@@ -55,6 +55,10 @@ def run(args) -> int:
         trained = False
     elif args.checkpoint:
         model = load_model(args.checkpoint)
+        if not model.cfg.exportable:
+            raise SystemExit(f"{args.checkpoint}: an ablation model (representation {model.cfg.representation!r}, "
+                             f"decoder {model.cfg.decoder!r}) that the model contract cannot describe; only "
+                             "representation 'action' with decoder 'diffusion' exports (evaluate it with `facepolicy eval`)")
         trained = True
     else:
         raise SystemExit("export: give a checkpoint, or --init for an untrained model")
@@ -293,7 +297,7 @@ def build_manifest(model, template, folder: Path, trained: bool, golden: dict, t
             "train_timesteps": cfg.train_timesteps, "beta_schedule": "squaredcos_cap_v2",
             "alphas_cumprod": [float(v) for v in acp],
             "final_alphas_cumprod": 1.0,
-            "timestep_spacing": "trailing: t_i = round(T - i*T/K) - 1, i = 0..K-1",
+            "timestep_spacing": "trailing: t_i = floor(T - i*T/K + 0.5) - 1, i = 0..K-1",
             "default_steps": cfg.inference_steps,
             "timesteps": {str(k): ddim_timesteps(cfg.train_timesteps, k) for k in range(1, MAX_DDIM_STEPS_LISTED + 1)},
         },

@@ -20,7 +20,7 @@ from .diffusion import alphas_cumprod
 from .encoders import Perception, make_audio_encoder
 from .unet import ConditionalUnet1D
 
-LOSS_WEIGHTS = {"diff": 1.0, "rec": 2.0, "vel": 0.5}
+LOSS_WEIGHTS = {"diff": 1.0, "rec": 2.0, "vel": 0.5}  # the ModelConfig defaults (loss_diff, loss_rec, loss_vel)
 MIN_SNR_GAMMA = 5.0
 
 
@@ -67,21 +67,29 @@ class FacePolicy(nn.Module):
         feats = self.encode_audio(batch["audio"])
         obs = self.observe(batch["states"], feats)
         a0 = batch["actions"]
-        t = torch.randint(0, cfg.train_timesteps, (b,), device=a0.device, generator=generator)
-        noise = torch.randn(a0.shape, device=a0.device, generator=generator)
-        acp = self.acp[t].view(-1, 1, 1)
-        noisy = acp.sqrt() * a0 + (1 - acp).sqrt() * noise
-        x0_hat = self.predict_clean(noisy, t, obs)
-        eps_hat = (noisy - acp.sqrt() * x0_hat) / (1 - acp).sqrt()
-        # Min-SNR weighting (Hang et al., 2023) keeps the nearly-clean timesteps from dominating.
-        snr = (acp / (1 - acp)).view(-1)
-        weight = torch.clamp(snr, max=MIN_SNR_GAMMA) / snr
-        l_diff = (weight * ((eps_hat - noise) ** 2).mean(dim=(1, 2))).mean()
+        if cfg.decoder == "regression":
+            # The deterministic baseline: one call on a zero input; "diff" is then the clean-target MSE.
+            x0_hat = self.predict_clean(torch.zeros_like(a0), torch.zeros(b, dtype=torch.long, device=a0.device), obs)
+            l_diff = ((x0_hat - a0) ** 2).mean()
+        else:
+            t = torch.randint(0, cfg.train_timesteps, (b,), device=a0.device, generator=generator)
+            noise = torch.randn(a0.shape, device=a0.device, generator=generator)
+            acp = self.acp[t].view(-1, 1, 1)
+            noisy = acp.sqrt() * a0 + (1 - acp).sqrt() * noise
+            x0_hat = self.predict_clean(noisy, t, obs)
+            eps_hat = (noisy - acp.sqrt() * x0_hat) / (1 - acp).sqrt()
+            # Min-SNR weighting (Hang et al., 2023) keeps the nearly-clean timesteps from dominating.
+            snr = (acp / (1 - acp)).view(-1)
+            weight = torch.clamp(snr, max=MIN_SNR_GAMMA) / snr
+            l_diff = (weight * ((eps_hat - noise) ** 2).mean(dim=(1, 2))).mean()
 
         # Vertices from the predicted clean actions, accumulated from the true x^{n_0};
         # errors measured in units of 1/eps metres so that the loss weights mean what they say.
-        pred = A.accumulate_torch(batch["start"], x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3),
-                                  self.template, cfg.eps, cfg.beta, cfg.leak)
+        if cfg.representation == "vertex":  # ablation: the prediction is the offsets themselves
+            pred = self.template + x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3) / cfg.eps
+        else:
+            pred = A.accumulate_torch(batch["start"], x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3),
+                                      self.template, cfg.eps, cfg.beta, cfg.leak)
         target = batch["targets"]
         l_rec = (((pred - target) * cfg.eps) ** 2).mean()
         prev_pred = torch.cat([batch["start"].unsqueeze(1), pred[:, :-1]], dim=1)
@@ -89,7 +97,8 @@ class FacePolicy(nn.Module):
         l_vel = ((((pred - prev_pred) - (target - prev_true)) * cfg.eps) ** 2).mean()
 
         out = {"diff": l_diff, "rec": l_rec, "vel": l_vel}
-        total = sum(LOSS_WEIGHTS[k] * v for k, v in out.items())
+        weights = {"diff": cfg.loss_diff, "rec": cfg.loss_rec, "vel": cfg.loss_vel}
+        total = sum(weights[k] * v for k, v in out.items())
         visemes = batch.get("visemes")
         if visemes is not None and (visemes >= 0).any():
             logits = self.viseme_head(feats)

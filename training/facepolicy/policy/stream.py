@@ -66,14 +66,21 @@ class PolicyStream:
         obs = rt.observe(self.history, features)
         shape = (cfg.horizon, cfg.action_channels)
         noise = np.asarray(self.noise(self.step_index, shape), np.float32).reshape(shape)
-        sample = noise
-        for i, t in enumerate(self.timesteps):
-            t_prev = self.timesteps[i + 1] if i + 1 < len(self.timesteps) else -1
-            sample = ddim_step(sample, rt.predict_noise(sample, t, obs), t, t_prev, self.acp)
+        if cfg.decoder == "regression":  # ablation (report): one deterministic call, no noise
+            noise = np.zeros(shape, np.float32)
+            sample = rt.predict_clean(noise, 0, obs)
+        else:
+            sample = noise
+            for i, t in enumerate(self.timesteps):
+                t_prev = self.timesteps[i + 1] if i + 1 < len(self.timesteps) else -1
+                sample = ddim_step(sample, rt.predict_noise(sample, t, obs), t, t_prev, self.acp)
         executed = sample[cfg.n_obs - 1:cfg.n_obs - 1 + cfg.n_act].reshape(cfg.n_act, cfg.n_vertices, 3)
-        s = A.frame_norms(executed) / cfg.eps
-        self.clamped += int(np.sum(s > A.max_scaled_norm(cfg.beta)))
-        frames = A.accumulate(self.history[-1], executed, self.template, cfg.eps, cfg.beta, cfg.leak, strict=False)
+        if cfg.representation == "vertex":  # ablation (report): the sample is the offsets themselves
+            frames = (self.template + executed / np.float32(cfg.eps)).astype(np.float32)
+        else:
+            s = A.frame_norms(executed) / cfg.eps
+            self.clamped += int(np.sum(s > A.max_scaled_norm(cfg.beta)))
+            frames = A.accumulate(self.history[-1], executed, self.template, cfg.eps, cfg.beta, cfg.leak, strict=False)
         if self.record:
             self.steps.append({"c": self.c, "audio_window": window, "audio_features": features,
                                "states": self.history.copy(), "observation": obs, "noise": noise,
@@ -128,3 +135,8 @@ class TorchRuntime:
         t = self.torch
         with t.no_grad():
             return self.model.predict_noise(t.from_numpy(noisy[None]), t.tensor([step]), t.from_numpy(obs[None])).numpy()[0]
+
+    def predict_clean(self, noisy, step, obs):
+        t = self.torch
+        with t.no_grad():
+            return self.model.predict_clean(t.from_numpy(noisy[None]), t.tensor([step]), t.from_numpy(obs[None])).numpy()[0]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,3 +95,14 @@ def fill_gaps(phones: Phones, end: float) -> Phones:
         else:
             merged.append(seg)
     return merged
+
+
+TIMEOUT_S = 300  # no engine needs minutes for one batch; a hung one must not stall the corpus
+
+
+def run_program(args: list[str], what: str) -> subprocess.CompletedProcess:
+    """Run an engine program, capturing its text output; a hang becomes a SynthesisError."""
+    try:
+        return subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise SynthesisError(f"{what}: {args[0]} did not finish within {TIMEOUT_S} s") from None

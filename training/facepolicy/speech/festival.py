@@ -2,22 +2,26 @@
 segment's end time."""
 from __future__ import annotations
 
-import subprocess
 import tempfile
 from pathlib import Path
 
 import soundfile as sf
 
-from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program
+from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program, run_program
 from .phones import ARPABET_TO_IPA, MRPA_EXTRA, to_ipa
 
 VOICE_PACKAGES = {"kal_diphone": "festvox-kallpc16k", "cmu_us_slt_arctic_hts": "festvox-us-slt-hts",
                   "ked_diphone": "festvox-kdlpc16k", "rab_diphone": "festvox-rablpc16k"}
-TABLE = {**MRPA_EXTRA, **ARPABET_TO_IPA}
+# US voices print (radio) ARPAbet; British ones the MRPA set, which spells some vowels differently
+# ('uh' is the vowel of "cup" in MRPA, of "book" in ARPAbet).
+MRPA_VOICES = {"rab_diphone"}
+ARPABET_TABLE = {**MRPA_EXTRA, **ARPABET_TO_IPA}
+MRPA_TABLE = {**ARPABET_TO_IPA, **MRPA_EXTRA}
 
 
-def parse_segs(text: str) -> Phones:
+def parse_segs(text: str, mrpa: bool = False) -> Phones:
     """Festival's xlabel segment file: a header ending in '#', then 'END_TIME COLOUR PHONE' lines."""
+    table = MRPA_TABLE if mrpa else ARPABET_TABLE
     lines = text.splitlines()
     try:
         body = lines[lines.index("#") + 1:]
@@ -32,7 +36,7 @@ def parse_segs(text: str) -> Phones:
         if len(fields) < 3:
             raise SynthesisError(f"festival segs: expected 'end colour phone', got {line!r}")
         e = float(fields[0])
-        phones.append((t, e, to_ipa(fields[2], TABLE, "festival")))
+        phones.append((t, e, to_ipa(fields[2], table, "festival")))
         t = e
     return phones
 
@@ -55,7 +59,7 @@ class FestivalEngine:
                 script += [f"(set! u (Utterance Text {_scheme_string(text)}))", "(utt.synth u)",
                            f'(utt.save.wave u "{tmpd}/{i}.wav" \'riff)', f'(utt.save.segs u "{tmpd}/{i}.segs")']
             (tmpd / "run.scm").write_text("\n".join(script) + "\n")
-            run = subprocess.run([self.festival, "-b", str(tmpd / "run.scm")], capture_output=True, text=True)
+            run = run_program([self.festival, "-b", str(tmpd / "run.scm")], f"festival {voice.name}")
             if f"voice_{voice.name}" in run.stderr and ("unbound variable" in run.stderr or "not defined" in run.stderr):
                 raise EngineUnavailable(f"festival has no voice {voice.name}: install the Debian package "
                                         f"{VOICE_PACKAGES.get(voice.name, 'festvox-*')}")
@@ -67,7 +71,7 @@ class FestivalEngine:
                 audio, sr = sf.read(wav, dtype="float32")
                 if audio.ndim > 1:
                     audio = audio.mean(axis=1)
-                phones = parse_segs(segs.read_text())
+                phones = parse_segs(segs.read_text(), mrpa=voice.name in MRPA_VOICES)
                 out.append(Speech(audio, sr, fill_gaps(phones, len(audio) / sr), voice, text).check())
             return out
 

@@ -1,13 +1,12 @@
 """flite (CMU Flite): `-psdur` prints every phone with its end time."""
 from __future__ import annotations
 
-import subprocess
 import tempfile
 from pathlib import Path
 
 import soundfile as sf
 
-from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program
+from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program, run_program
 from .phones import ARPABET_TO_IPA, to_ipa
 
 
@@ -35,7 +34,7 @@ class FliteEngine:
 
     def __init__(self):
         self.flite = require_program("flite", "flite")
-        listed = subprocess.run([self.flite, "-lv"], capture_output=True, text=True).stdout
+        listed = run_program([self.flite, "-lv"], "flite").stdout
         self.voices = set(listed.split(":", 1)[-1].split())
 
     def synthesize(self, text: str, voice: Voice) -> Speech:
@@ -46,7 +45,7 @@ class FliteEngine:
             args = [self.flite, "-voice", voice.name, "--setf", f"duration_stretch={voice.param('stretch', 1.0):g}"]
             if "f0" in dict(voice.params):
                 args += ["--setf", f"int_f0_target_mean={voice.param('f0', 100):g}"]
-            run = subprocess.run(args + ["-psdur", "-t", text, "-o", str(wav)], capture_output=True, text=True)
+            run = run_program(args + ["-psdur", "-t", text, "-o", str(wav)], f"flite {voice.name}")
             if run.returncode != 0 or not wav.is_file():
                 raise SynthesisError(f"flite {voice.name} failed: {run.stderr.strip()}")
             audio, sr = sf.read(wav, dtype="float32")

@@ -2,20 +2,21 @@
 phone's timing is the one MBROLA was told to produce."""
 from __future__ import annotations
 
-import subprocess
 import tempfile
 from pathlib import Path
 
 import soundfile as sf
 
-from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program
-from .phones import SAMPA_TO_IPA, to_ipa
+from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, require_program, run_program
+from .phones import MBROLA_DATABASES, SAMPA_TO_IPA, to_ipa
 
 MBROLA_DIR = Path("/usr/share/mbrola")
 
 
-def parse_pho(text: str) -> Phones:
-    """.pho lines are 'PHONE DURATION_MS [POSITION% PITCH_HZ]...'; ';' starts a comment."""
+def parse_pho(text: str, database: str = "us1") -> Phones:
+    """.pho lines are 'PHONE DURATION_MS [POSITION% PITCH_HZ]...'; ';' starts a comment.
+    Symbols are the database's SAMPA."""
+    table = {**SAMPA_TO_IPA, **MBROLA_DATABASES.get(database, {})}
     phones: Phones = []
     t = 0.0
     for n, line in enumerate(text.splitlines(), 1):
@@ -29,7 +30,7 @@ def parse_pho(text: str) -> Phones:
             dur = float(fields[1]) / 1000.0
         except ValueError:
             raise SynthesisError(f".pho line {n}: duration {fields[1]!r} is not a number") from None
-        phones.append((t, t + dur, to_ipa(fields[0], SAMPA_TO_IPA, "mbrola")))
+        phones.append((t, t + dur, to_ipa(fields[0], table, f"mbrola {database}")))
         t += dur
     return phones
 
@@ -52,18 +53,18 @@ class MbrolaEngine:
         db = self.database(voice)
         args = [self.espeak, "-q", "-v", f"mb-{voice.name}", "-s", str(int(voice.param("rate", 165))),
                 "-p", str(int(voice.param("pitch", 50))), "--pho", text]
-        pho = subprocess.run(args, capture_output=True, text=True, check=False)
+        pho = run_program(args, f"espeak-ng --pho mb-{voice.name}")
         if pho.returncode != 0 or not pho.stdout.strip():
             raise SynthesisError(f"espeak-ng --pho for mb-{voice.name} failed: {pho.stderr.strip()}")
         with tempfile.TemporaryDirectory(prefix="facepolicy-mbrola-") as tmp:
             pho_file, wav = Path(tmp) / "x.pho", Path(tmp) / "x.wav"
             pho_file.write_text(pho.stdout)
             # -e: carry on past a missing diphone instead of aborting the utterance.
-            run = subprocess.run([self.mbrola, "-e", str(db), str(pho_file), str(wav)], capture_output=True, text=True)
+            run = run_program([self.mbrola, "-e", str(db), str(pho_file), str(wav)], f"mbrola {voice.name}")
             if run.returncode != 0 or not wav.is_file():
                 raise SynthesisError(f"mbrola {voice.name} failed: {run.stderr.strip()}")
             audio, sr = sf.read(wav, dtype="float32")
-        phones = parse_pho(pho.stdout)
+        phones = parse_pho(pho.stdout, voice.name)
         end = len(audio) / sr
         # MBROLA may drop a few ms at the very end; clip timings to the audio it wrote.
         phones = [(min(s, end), min(e, end), p) for s, e, p in phones]

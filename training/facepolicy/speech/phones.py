@@ -46,3 +46,24 @@ def to_ipa(symbol: str, table: dict[str, str], engine: str) -> str:
     except KeyError:
         raise UnknownPhone(f"{engine}: phone symbol {symbol!r} has no IPA mapping in facepolicy/speech/phones.py; "
                            "add it to the engine's table") from None
+
+# The other-language MBROLA databases use their language's SAMPA, which reuses some letters for
+# other sounds (R is uvular in French and German, r a tap in Spanish): per-database overrides.
+MBROLA_DATABASES = {
+    "fr1": {"2": "ø", "9": "œ", "9~": "œ̃", "a": "a", "a~": "ɑ̃", "e~": "ɛ̃", "o~": "ɔ̃", "y": "y", "R": "ʁ",
+            "H": "ɥ", "e": "e", "o": "o", "J": "ɲ"},
+    "de2": {"2:": "øː", "2": "ø", "9": "œ", "C": "ç", "E:": "ɛː", "OY": "ɔʏ", "Y": "ʏ", "a": "a", "a:": "aː",
+            "e:": "eː", "o:": "oː", "pf": "pf", "ts": "ts", "x": "x", "y:": "yː", "y": "y", "R": "ʁ", "e": "e",
+            "o": "o", "aU": "aʊ", "aI": "aɪ", "6": "ɐ"},
+    "es1": {"J": "ɲ", "L": "ʎ", "a": "a", "e/": "e", "o/": "o", "x": "x", "r": "ɾ", "rr": "r", "e": "e", "o": "o",
+            "B": "β", "G": "ɣ", "jj": "ʝ"},
+    "it3": {"E1": "ɛ", "J": "ɲ", "L": "ʎ", "O1": "ɔ", "a": "a", "a1": "a", "dz": "dz", "e1": "e", "i/": "i",
+            "i1": "i", "o1": "o", "ss": "s", "ts": "ts", "ts2": "ts", "u1": "u", "e": "e", "o": "o", "r": "r",
+            "dz2": "dz", "tS2": "tʃ", "dZ2": "dʒ"},
+    "nl2": {"2": "ø", "9y": "œy", "Au": "ʌu", "Ei": "ɛi", "G": "ɣ", "L": "ɫ", "Y": "ʏ", "a": "a", "x": "x",
+            "y": "y", "r": "r", "e": "e", "o": "o", "a:": "aː", "e:": "eː", "o:": "oː", "2:": "øː"},
+    "pl1": {"E#": "ɛ̃", "a": "a", "dz": "dz", "dz'": "dʑ", "n'": "ɲ", "o~": "ɔ̃", "s'": "ɕ", "ts": "ts", "ts'": "tɕ",
+            "x": "x", "z'": "ʑ", "r": "r", "S": "ʂ", "Z": "ʐ", "tS": "tʂ", "dZ": "dʐ", "I": "ɨ", "e": "ɛ", "o": "ɔ"},
+    "br1": {"a": "a", "am": "ɐ̃", "ee": "ɛ", "em": "ẽ", "im": "ĩ", "nh": "ɲ", "om": "õ", "oo": "ɔ", "r2": "ɾ",
+            "rr": "x", "s2": "s", "um": "ũ", "x": "ʃ", "y": "j", "e": "e", "o": "o", "lh": "ʎ"},
+}

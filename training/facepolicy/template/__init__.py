@@ -13,10 +13,10 @@ from .arkit import ARKIT_NAMES
 from .gltf import GltfError
 
 DEFAULT_OUT = Path("/work/main/build/template")
-NOTICE = """The head model in template.glb is the Face Cap head, "model by Face Cap"
-(https://www.bannaflak.com/face-cap), as redistributed in the MIT-licensed openfacefx package
-(openfacefx/studio_web/assets/facecap.glb). Converted by `facepolicy template`: decompressed,
-node transforms baked, rescaled to metres; geometry, texture and capture clip otherwise unchanged.
+NOTICE = """The head model in template.glb is the Face Cap head, "model by Face Cap",
+as redistributed in the MIT-licensed openfacefx package (openfacefx/studio_web/assets/facecap.glb).
+Converted by `facepolicy template`: decompressed, node transforms baked, rescaled to metres;
+geometry, texture and capture clip otherwise unchanged.
 """
 
 

@@ -1,0 +1,77 @@
+"""Real human speech for checking lip sync on real voices (never for training): the English
+words that Debian's ktuberling-data ships as recordings (ball, pepperoni, umbrella, ...).
+
+Each word is aligned to its phones with pocketsphinx, and the face is the corpus's own animation
+rules applied to those real timings. The vertices are therefore a reference for *timing* (lips
+closed at the real /p b m/, open at the real vowels), not captured motion."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+from scipy.signal import resample_poly
+
+from .base import DatasetError, Sequence, check_split
+
+DEFAULT_ROOT = Path("/usr/share/ktuberling/sounds/en")
+THEMES = re.compile(r"^(egypt|moon|pizzeria|tv)_")
+# File names that are not the spoken words.
+SPELLING = {"palmtree": "palm tree", "fallingstar": "falling star", "moonwalker": "moon walker", "ufo": "u f o",
+            "sphynx": "sphinx", "broccolli": "broccoli"}
+SAMPLE_RATE = 16000
+
+
+def word_of(stem: str) -> str:
+    w = THEMES.sub("", stem)
+    return SPELLING.get(w, w)
+
+
+class RealWordsDataset:
+    fps = 30.0
+    sample_rate = SAMPLE_RATE
+
+    def __init__(self, root: str | Path = DEFAULT_ROOT, template_dir: str | Path = "/work/main/build/template"):
+        from ..animation import SpeakerStyle, UpperFaceModel
+        from ..speech.align import Aligner
+        from ..template import load_template
+
+        self.root = Path(root)
+        self.files = {p.stem: p for p in sorted(self.root.glob("*.ogg")) + sorted(self.root.glob("*.wav"))}
+        if not self.files:
+            raise DatasetError(f"{self.root}: no .ogg/.wav recordings (install the Debian package ktuberling-data)")
+        self.template_asset = load_template(template_dir)
+        self.template = self.template_asset.neutral
+        self.lip, self.upper_face = self.template_asset.lip, self.template_asset.upper_face
+        self.aligner = Aligner()
+        self.style = SpeakerStyle()
+        self.upper = UpperFaceModel.from_capture(self.template_asset.capture_weights, self.template_asset.capture_fps, self.fps)
+        unknown = [s for s in self.files if not self.aligner.known_words(word_of(s))]
+        if unknown:
+            raise DatasetError(f"{self.root}: no pronunciation for {unknown}; add their spelling to SPELLING in {__file__}")
+
+    def ids(self, split: str) -> list[str]:
+        check_split(split)
+        return list(self.files) if split == "test" else []
+
+    def __getitem__(self, id: str) -> Sequence:
+        from ..animation import animate
+
+        path = self.files[id]
+        try:
+            audio, sr = sf.read(path, dtype="float32", always_2d=True)
+        except Exception as exc:
+            raise DatasetError(f"{path}: unreadable audio ({exc})") from exc
+        audio = audio.mean(axis=1)
+        if sr != SAMPLE_RATE:
+            from fractions import Fraction
+
+            r = Fraction(SAMPLE_RATE, sr)
+            audio = resample_poly(audio, r.numerator, r.denominator).astype(np.float32)
+        from ..speech.base import fill_gaps
+
+        phones = fill_gaps(self.aligner.align(audio, SAMPLE_RATE, word_of(id)), len(audio) / SAMPLE_RATE)
+        weights, visemes = animate(phones, audio, SAMPLE_RATE, self.fps, self.style, self.upper, np.random.default_rng(0))
+        return Sequence(id=id, speaker="ktuberling-en", language="en", audio=audio,
+                        vertices=self.template_asset.vertices(weights), phones=phones, viseme_ids=visemes)
