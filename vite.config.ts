@@ -62,10 +62,13 @@ function serveStatic(): Connect.NextHandleFunction {
 
 function facePolicyAssets(): Plugin {
   let outDir = resolve(root, 'dist');
+  let building = false;
   return {
     name: 'facepolicy-assets',
     configResolved(config) {
       outDir = resolve(config.root, config.build.outDir);
+      // Vitest loads this config too (and closes a bundle); only a real build copies assets.
+      building = config.command === 'build' && !process.env.VITEST;
     },
     // Registered before Vite's own middlewares (including preview's compression).
     configureServer(server) {
@@ -75,6 +78,7 @@ function facePolicyAssets(): Plugin {
       server.middlewares.use(serveStatic());
     },
     closeBundle() {
+      if (!building) return;
       // A deployable build carries its models and the transcoder.
       for (const { prefix, dir } of staticDirs) {
         if (!existsSync(dir)) continue;

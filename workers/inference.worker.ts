@@ -95,8 +95,7 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   let reason: string | undefined;
   if (msg.backend !== 'wasm') {
     try {
-      graphs = await createWebGpu();
-      info = { backend: 'webgpu', threads: 1, adapter: info?.adapter };
+      graphs = await createWebGpu(); // sets `info`, with the adapter's name
     } catch (e) {
       reason = (e as Error).message;
     }
@@ -134,6 +133,8 @@ async function createWebGpu(): Promise<OrtGraphs> {
     await warmUp(g); // the first run compiles shaders: failures show up here, not mid-stream
   } catch (e) {
     await g.release();
+    gpuDevice = undefined;
+    device.destroy();
     throw new Error(`WebGPU failed its first run: ${(e as Error).message}`);
   }
   const ai = adapter.info;

@@ -1,6 +1,5 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
-import { RoomEnvironment } from 'three/examples/jsm/environments/RoomEnvironment.js';
 import { loadTemplate, type FaceTemplate, type TemplateLoadOptions } from './template';
 import { SeamAwareNormals } from './normals';
 import { JawFollower } from './jaw';
@@ -32,10 +31,6 @@ export class FaceRenderer {
     this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
     this.scene.background = new THREE.Color(0x1d2127);
-    const pmrem = new THREE.PMREMGenerator(this.renderer);
-    this.scene.environment = pmrem.fromScene(new RoomEnvironment(), 0.04).texture;
-    this.scene.environmentIntensity = 0.6;
-    pmrem.dispose();
     this.addLights();
     this.controls = new OrbitControls(this.camera, canvas);
     this.controls.enableDamping = true;
@@ -47,8 +42,10 @@ export class FaceRenderer {
   }
 
   private addLights(): void {
-    // Soft three-point lighting: warm key, cool fill, a rim light to separate the head.
-    this.scene.add(new THREE.HemisphereLight(0xf4f1ee, 0x3a3430, 0.6));
+    // Soft three-point lighting: warm key, cool fill, a rim light to separate the head, and a
+    // sky/ground ambient. No environment map: the skin is fully rough, so it would add only this
+    // ambient, and pre-filtering one costs seconds of start-up on software-rendered WebGL.
+    this.scene.add(new THREE.HemisphereLight(0xf4f1ee, 0x4a423c, 1.4));
     const key = new THREE.DirectionalLight(0xfff1e0, 2.2);
     key.position.set(0.6, 0.8, 1.0);
     const fill = new THREE.DirectionalLight(0xdde8ff, 0.7);

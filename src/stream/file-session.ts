@@ -87,6 +87,7 @@ export class FileSession {
     this.modelRate = manifest.sample_rate;
     this.stepSamples = Math.ceil((manifest.windows.n_act * manifest.sample_rate) / manifest.fps);
     const w = manifest.windows;
+    // What the first step (c = 0) waits for (contract section 6); later steps report theirs.
     this.nextSamplesNeeded = Math.floor(((1 - w.n_obs) * manifest.sample_rate) / manifest.fps + 0.5) - w.audio_left + w.audio_window;
     this.stream = client.start(opts.ddimSteps);
     this.feed();
@@ -133,9 +134,11 @@ export class FileSession {
 
   private feed(): void {
     if (this.state === 'stopped' || this.endSent) return;
-    const leadOk = this.startTime < 0 || this.timeline.lead(this.audibleTime()) < (this.opts.maxLead ?? 6);
-    // Keep the worker one step ahead of what it waits for, and no further while the lead is long.
-    const target = Math.min(this.audioSamples, this.nextSamplesNeeded + (leadOk ? this.stepSamples : 0));
+    // Far enough ahead of playback: send nothing (the worker idles); the timer feeds again later.
+    // Sending even just what the next step waits for would let it run on without bound.
+    if (this.startTime >= 0 && this.timeline.lead(this.audibleTime()) >= (this.opts.maxLead ?? 6)) return;
+    // Otherwise keep the worker one step ahead of what it waits for.
+    const target = Math.min(this.audioSamples, this.nextSamplesNeeded + this.stepSamples);
     const chunk = Math.ceil((this.stepSamples * this.audio.sampleRate) / this.modelRate);
     while (this.sentSamples < target && this.fedInput < this.mono.length) {
       const n = Math.min(this.mono.length - this.fedInput, chunk);

@@ -86,7 +86,7 @@ test('a ten-minute file streams through the model step by step', async ({ page }
   expect(h.error).toBeNull();
   // The model has seen what playback needs plus a bounded lead (6 s of animation, the model's
   // look-ahead and a step in flight), not the whole file.
-  expect(h.audioSent).toBeLessThan(h.playbackTime + 10);
+  expect(h.audioSent).toBeLessThan(h.playbackTime + 8);
   expect(h.framesReceived / h.fps).toBeLessThan(h.playbackTime + 8);
   expect(h.framesReceived / h.fps).toBeGreaterThan(h.playbackTime);
   await page.locator('#stop').click();

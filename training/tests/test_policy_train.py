@@ -123,6 +123,12 @@ def test_minutes_budget_ends_on_training_time(dataset, tmp_path):
     assert T.train(dataset, make_args(tmp_path, out, minutes=0.05, steps=100000, log_every=1, warmup=1)) == 0
     state = read_checkpoint(out / "last.pt")
     assert state["trained_s"] >= 3.0 and state["budget_s"] == pytest.approx(3.0)
-    assert 0 < state["step"] < 100000
-    lrs = [r["lr"] for r in rows(out, "train")]
-    assert lrs[-1] < 0.2 * max(lrs)  # the cosine reached its end with the budget, not with --steps
+    assert 0 < state["step"] < 100000  # ended by the budget, not by --steps
+
+
+def test_lr_schedule_warms_up_then_follows_progress():
+    assert T.lr_at(0, 0.0, 1e-4, 1e-6, warmup=10) == pytest.approx(1e-5)
+    assert T.lr_at(10, 0.0, 1e-4, 1e-6, warmup=10) == pytest.approx(1e-4)
+    assert T.lr_at(500, 0.5, 1e-4, 1e-6, warmup=10) == pytest.approx(0.5 * (1e-4 + 1e-6))
+    assert T.lr_at(900, 1.0, 1e-4, 1e-6, warmup=10) == pytest.approx(1e-6)
+    assert T.lr_at(900, 1.7, 1e-4, 1e-6, warmup=10) == pytest.approx(1e-6)  # past the budget: stays at the floor

@@ -159,7 +159,9 @@ def accumulate_torch(start, actions, template, eps: float, beta: float, leak: fl
     d = unscale_torch(actions, eps, beta)
     x = start
     out = []
-    for n in range(d.shape[1]):
-        x = template + (1.0 - leak) * (x - template) + d[:, n]
+    # unbind, not d[:, n]: the backward of each d[:, n] writes a gradient the size of all of d,
+    # which makes long horizons quadratic (H = 256: minutes per step instead of seconds).
+    for dn in d.unbind(dim=1):
+        x = template + (1.0 - leak) * (x - template) + dn
         out.append(x)
     return torch.stack(out, dim=1)

@@ -136,7 +136,11 @@ def graph_specs(cfg) -> dict:
 
 
 def export_graphs(model, folder: Path) -> None:
+    """Writes the three graphs; their large weights are stored as float16 (see half_weights),
+    which requires the model's parameters to be rounded to float16 already (export_model does)."""
     import torch
+
+    from .half_weights import store_initializers_as_half
 
     cfg = model.cfg
     audio_g, perc_g, den_g = _graph_modules(model)
@@ -155,6 +159,7 @@ def export_graphs(model, folder: Path) -> None:
         with torch.no_grad():
             torch.onnx.export(module, inputs, str(folder / spec["file"]), dynamo=False, opset_version=OPSET,
                               input_names=names_in, output_names=names_out, dynamic_axes=dyn, do_constant_folding=True)
+        store_initializers_as_half(folder / spec["file"])
 
 
 def synthetic_speechlike(cfg, seconds: float, seed: int) -> np.ndarray:
@@ -317,6 +322,9 @@ def build_manifest(model, template, folder: Path, trained: bool, golden: dict, t
 
 def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
                  seed: int = 0, training: dict | None = None) -> Path:
+    """Exports `model` (whose large parameters are rounded to float16 in place) to the folder `out`."""
+    from .half_weights import round_parameters_to_half
+
     out = Path(out)
     if not np.allclose(model.template.numpy(), template.neutral, atol=1e-7):
         raise ValueError(f"{template.path}: this template's neutral mesh is not the one the model was trained on")
@@ -332,6 +340,9 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         for keep in ("TRAINING.md", "config.json", "README.md"):
             if (out / keep).is_file():
                 shutil.copyfile(out / keep, tmp / keep)
+        # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
+        # streaming run all describe the same float16-representable weights.
+        round_parameters_to_half(model)
         export_graphs(model, tmp)
         golden = write_golden(model, tmp, seed, golden_audio)
         manifest = build_manifest(model, template, tmp, trained, golden, training)

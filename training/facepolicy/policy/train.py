@@ -301,6 +301,10 @@ def train(ds, args) -> int:
         return 1
     finally:
         stop.set()
+        # A producer blocked on the full queue would never see `stop` and would keep its pool
+        # alive (a leak per call when one process trains several runs): make room for its put.
+        while not batches.empty():
+            batches.get_nowait()
         bar.close()
         if ddp:
             dist.destroy_process_group()

@@ -38,18 +38,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="JSON file of model-config overrides applied to every variant (e.g. smaller sizes)")
     p.add_argument("--variants", default=None, help="comma-separated subset to run now, e.g. full,regression "
                                                     "(the report still lists every variant)")
+    p.add_argument("--shipped", default=None, metavar="CHECKPOINT",
+                   help="also evaluate this training checkpoint (e.g. runs/default/last.pt) under the same protocol")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--pool", type=int, default=96, help="training sequences each run holds in memory (train --pool)")
 
 
 def make_plan(args):
     from .runner import Plan
 
     base = QUICK if args.quick else FULL
-    pick = lambda name: getattr(args, name) if getattr(args, name) is not None else base[name]  # noqa: E731
+    pick = lambda name: getattr(args, name) if getattr(args, name) is not None else base[name]
     overrides = json.loads(Path(args.model_config).read_text()) if args.model_config else {}
     return Plan(data=args.data, runs=Path(pick("runs")), steps=pick("steps"), batch_size=args.batch_size,
                 eval_sequences=pick("eval_sequences"), fit_sequences=pick("fit_sequences"), seed=args.seed,
-                seeds=args.seeds, threads=args.threads, ddim_steps=args.ddim_steps, model_overrides=overrides,
+                seeds=args.seeds, threads=args.threads, pool=args.pool, ddim_steps=args.ddim_steps, model_overrides=overrides,
                 mode="quick" if args.quick else ("full" if (pick("steps"), pick("eval_sequences")) ==
                                                   (FULL["steps"], FULL["eval_sequences"]) else "custom"))
 
@@ -59,8 +62,9 @@ def command_line(args, plan) -> str:
     parts += [f"--data {plan.data}", f"--runs {plan.runs}", f"--out {args.out}", f"--seed {plan.seed}"]
     for flag, value, default in (("--steps", args.steps, None), ("--eval-sequences", args.eval_sequences, None),
                                  ("--fit-sequences", args.fit_sequences, None), ("--batch-size", args.batch_size, 32),
-                                 ("--seeds", args.seeds, 3), ("--ddim-steps", args.ddim_steps, None),
-                                 ("--model-config", args.model_config, None)):
+                                 ("--seeds", args.seeds, 3), ("--pool", args.pool, 96),
+                                 ("--ddim-steps", args.ddim_steps, None),
+                                 ("--model-config", args.model_config, None), ("--shipped", args.shipped, None)):
         if value != default:
             parts.append(f"{flag} {value}")
     return " ".join(parts)
@@ -71,15 +75,25 @@ def run(args) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from ..datasets import open_dataset
     from .measures import MeasureUnavailable
-    from .runner import _write_json, evaluate_run, load_or_make_protocol, run_spec, train_run
-    from .variants import all_variants, select
+    from .runner import (
+        _write_json,
+        evaluate_run,
+        load_or_make_protocol,
+        run_spec,
+        train_run,
+    )
+    from .variants import all_variants, select, shipped_variant
 
     t_start = time.time()
     plan = make_plan(args)
     ds = open_dataset(plan.data)
     protocol = load_or_make_protocol(ds, plan)
     variants = all_variants(protocol["longest_test_frames"], plan.seeds)
-    for v in select(variants, args.variants):
+    chosen = list(select(variants, args.variants))
+    if args.shipped:
+        variants.append(shipped_variant(args.shipped))
+        chosen.append(variants[-1])
+    for v in chosen:
         for run_seed, name in enumerate(v.run_names()):
             run_dir = plan.runs / name
             if v.kind == "trained":

@@ -44,16 +44,17 @@ def trajectories(path: Path, ds, protocol: dict, results: dict) -> None:
     tmpl = np.asarray(ds.template)
     t = np.arange(len(seq.vertices)) / ds.fps
     fig, axes = plt.subplots(len(verts), 1, figsize=(11, 2.3 * len(verts) + 0.6), sharex=True, squeeze=False)
-    for row, v in enumerate(verts):
+    for row, pick in enumerate(verts):
+        v, axis = pick["vertex"], pick["axis"]
         ax = axes[row, 0]
         for s, e, ph in seq.phones or []:
             if ph[:1] in ("p", "b", "m"):
                 ax.axvspan(s, e, color="tab:red", alpha=0.12, lw=0)
-        ax.plot(t, (seq.vertices[:, v, 1] - tmpl[v, 1]) * 1e3, color="k", lw=2.2, label="ground truth")
+        ax.plot(t, (seq.vertices[:, v, axis] - tmpl[v, axis]) * 1e3, color="k", lw=2.2, label="ground truth")
         for slug, label, colour, style in _shown(results):
             traj = results[slug].figures[0]["trajectory"]
-            ax.plot(t, (traj[:, row, 1] - tmpl[v, 1]) * 1e3, color=colour, ls=style, lw=1.3, label=label)
-        ax.set_ylabel(f"vertex {v}\nvertical (mm)", fontsize=8)
+            ax.plot(t, (traj[:, row, axis] - tmpl[v, axis]) * 1e3, color=colour, ls=style, lw=1.3, label=label)
+        ax.set_ylabel(f"{pick['name']} (v{v})\n{'xyz'[axis]} offset (mm)", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, ncol=6, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
@@ -99,10 +100,10 @@ def contact_sheet(path: Path, ds, protocol: dict, results: dict) -> None:
              for n in ("eyeLeft", "eyeRight", "teeth") if n in parts]
     picks = protocol["contact"]
     shown = [(s, label) for s, label, _, _ in _shown(results)]
-    rows = [("ground truth", None)] + shown
+    rows = [(None, "ground truth")] + shown
     lip = np.asarray(ds.template)[ds.lip]
     cx, cy = float(lip[:, 0].mean()), float(lip[:, 1].mean())
-    fig, axes = plt.subplots(len(rows), len(picks), figsize=(2.3 * len(picks), 1.5 * len(rows) + 0.5), squeeze=False)
+    fig, axes = plt.subplots(len(rows), len(picks), figsize=(2.3 * len(picks), 1.25 * len(rows) + 0.6), squeeze=False)
     for col, pick in enumerate(picks):
         seq = ds[pick["id"]]
         time = (pick["frame"] + 0.5) / ds.fps
@@ -122,7 +123,8 @@ def contact_sheet(path: Path, ds, protocol: dict, results: dict) -> None:
 
 
 def gt_opening_by_class(ds, protocol: dict) -> dict[str, float]:
-    from .measures import mouth_opening as opening, opening_by_class, pool_by_class
+    from .measures import mouth_opening as opening
+    from .measures import opening_by_class, pool_by_class
 
     pair = tuple(protocol["mouth_pair"])
     per = []

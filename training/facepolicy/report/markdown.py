@@ -159,7 +159,7 @@ def speed_table(results: dict, slugs: list[str], fps: float) -> list[str]:
         audio_s = sum(s["frames"] for e in runs for s in e["per_sequence"]) / fps
         infer = sum(e["inference_s"] for e in runs)
         rtf = f"{audio_s / infer:.1f}×" if infer > 0 else "—"
-        if r.variant.kind != "trained":
+        if r.variant.kind not in ("trained", "checkpoint"):
             lines.append(f"| {r.variant.label} | — | — | — | — | {rtf} | — |")
             continue
         params = runs[0].get("parameters", 0) / 1e6
@@ -171,7 +171,7 @@ def speed_table(results: dict, slugs: list[str], fps: float) -> list[str]:
     return lines
 
 
-METHOD_ROWS = ["full", "regression", "jaw", "static"]
+METHOD_ROWS = ["full", "regression", "jaw", "static", "shipped"]
 ABLATION_ROWS = ["no-action", "no-scaling", "no-policy", "h8", "full", "h24", "no-rec", "no-vel", "no-diff"]
 
 
@@ -190,7 +190,7 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             f"test {ctx.split_sizes['test']} sequences). Evaluated: {ctx.evaluated} test sequences "
             f"({ctx.evaluated_seconds / 60:.1f} min of speech), evenly spread over the test voices.",
             f"- **Training**: every trained variant gets the same data, {ctx.steps} AdamW steps of batch {ctx.batch_size} "
-            "(the whole-sequence variant: a quarter of the batch, each example a whole clip), the same augmentation, "
+            "(the whole-sequence variant: the same frames per step, i.e. batch × 16 / horizon whole clips), the same augmentation, "
             f"EMA weights evaluated. Seeded variants: {ctx.seeds} training seeds each. Model sizes: "
             f"{ctx.model_sizes or 'the defaults of policy/config.py'}.",
             f"- **Inference**: the reference streaming loop (closed loop on the model's own states, exactly the "
@@ -246,7 +246,8 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             "- *Regression*: the same encoders and the same denoiser network called once on a zero input, trained "
             "on the clean target with the same losses; it runs in the same closed loop, so like FaceFormer it is "
             "autoregressive on its own past frames.",
-            "- *w/o adaptive scaling*: β = 10⁻¹², where Λ is 1 in float32 for any displacement.",
+            "- *w/o adaptive scaling*: β = 10⁻¹², where Λ is within 10⁻¹⁰ of 1 for any displacement: a = ε·D to "
+            "float32 precision.",
             ]
     gt = results.get("static")
     if gt is not None and gt.ok and "gt_lip_jerk" in gt.values:

@@ -65,7 +65,7 @@ def opening_by_class(opening: np.ndarray, viseme_ids: np.ndarray | None) -> dict
     out = {}
     for k in np.unique(ids):
         sel = opening[: len(ids)][ids == k]
-        out[VISEME_CLASSES[int(k)]] = [float(sel.sum()), int(len(sel))]
+        out[VISEME_CLASSES[int(k)]] = [float(sel.sum()), len(sel)]
     return out
 
 
@@ -80,19 +80,26 @@ def pool_by_class(per_sequence: list[dict]) -> dict[str, float]:
     return {k: s / n for k, (s, n) in sums.items() if n}
 
 
-def trajectory_vertices(gt: np.ndarray, lip: np.ndarray, count: int = 3, min_apart: float = 0.008) -> list[int]:
-    """Lip vertices with the largest vertical motion in the ground truth, at least min_apart metres
-    from each other (Fig. 4 of the paper: 'vertex trajectories with high motion amplitude in the lip
-    region'; far apart so that the curves differ)."""
-    amp = gt[:, lip, 1].std(axis=0)
-    chosen: list[int] = []
-    for j in np.argsort(-amp, kind="stable"):
-        v = int(lip[j])
-        if all(np.linalg.norm(gt[0, v] - gt[0, c]) >= min_apart for c in chosen):
-            chosen.append(v)
-        if len(chosen) == count:
-            break
-    return chosen
+def trajectory_vertices(gt: np.ndarray, template: np.ndarray, lip: np.ndarray,
+                        mouth_pair: tuple[int, int] | None = None) -> list[dict]:
+    """Three lip vertices with large ground-truth motion, each followed along the axis it moves
+    most (the paper's Fig. 4 picks 'vertex trajectories with high motion amplitude in the lip
+    region'): the lower and the upper lip vertically (the inner-lip pair of the mouth opening
+    where known), a mouth corner sideways (spreading and rounding). Three lower-lip vertices would
+    draw the same curve three times."""
+    centre = template[lip].mean(axis=0)
+    side = np.abs(template[lip, 0] - centre[0])
+    corners = lip[side >= 0.8 * side.max()]
+    if mouth_pair is not None:
+        upper, lower = np.array([mouth_pair[0]]), np.array([mouth_pair[1]])
+    else:
+        upper, lower = lip[template[lip, 1] > centre[1]], lip[template[lip, 1] <= centre[1]]
+    out = []
+    for name, group, axis in (("lower lip", lower, 1), ("upper lip", upper, 1), ("mouth corner", corners, 0)):
+        if len(group):
+            v = int(group[np.argmax(gt[:, group, axis].std(axis=0))])
+            out.append({"vertex": v, "axis": axis, "name": name})
+    return out
 
 
 def segments(viseme_ids: np.ndarray) -> list[tuple[int, int, int]]:

@@ -14,13 +14,19 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..datasets.base import VISEME_ID
-from .measures import MeasureUnavailable, measure_sequence, mouth_vertices, segments, trajectory_vertices
+from .measures import (
+    MeasureUnavailable,
+    measure_sequence,
+    mouth_vertices,
+    segments,
+    trajectory_vertices,
+)
 from .variants import Variant
 
 # Viseme classes drawn in the contact sheet (Fig. 3 style): closure, labiodental, open, spread, rounded.
@@ -42,6 +48,7 @@ class Plan:
     seed: int = 0
     seeds: int = 3
     threads: int = 1
+    pool: int = 96  # training sequences held in memory per run (policy/train.py --pool)
     ddim_steps: int | None = None  # None: each model's own
     model_overrides: dict = field(default_factory=dict)  # applied to every variant (model size)
     mode: str = "full"
@@ -60,7 +67,7 @@ def _digest(data) -> str:
 # --- the evaluation protocol ---------------------------------------------------------------------
 
 def evenly_spread(ids: list[str], count: int) -> list[str]:
-    """`count` ids at even spacing over the (voice-sorted) split, so every voice is represented."""
+    """`count` ids at even spacing over the split (sorted by voice, so the voices keep their shares)."""
     if count >= len(ids):
         return list(ids)
     return [ids[int(i)] for i in np.round(np.linspace(0, len(ids) - 1, count)).astype(int)]
@@ -91,7 +98,7 @@ def make_protocol(ds, plan: Plan) -> dict:
     fps = float(ds.fps)
     candidates = [sid for sid in ids if 2.0 * fps <= frames[sid] <= 5.0 * fps] or ids
     figure_id = max(candidates, key=lambda sid: (closures(sid), -candidates.index(sid)))
-    traj = trajectory_vertices(seqs[figure_id].vertices, np.asarray(ds.lip))
+    traj = trajectory_vertices(seqs[figure_id].vertices, np.asarray(ds.template), np.asarray(ds.lip), pair)
 
     # Contact sheet: for each class, the middle frame of its longest segment in the evaluated clips.
     picks = []
@@ -125,7 +132,7 @@ def load_or_make_protocol(ds, plan: Plan) -> dict:
 
 def run_spec(variant: Variant, run_seed: int, plan: Plan) -> dict:
     return {"variant": variant.slug, "seed": plan.seed + run_seed, "data": str(plan.data), "steps": plan.steps,
-            "batch_size": max(1, plan.batch_size // variant.batch_divisor),
+            "batch_size": max(1, plan.batch_size // variant.batch_divisor), "pool": plan.pool,
             "config": {**plan.model_overrides, **variant.overrides}}
 
 
@@ -151,14 +158,18 @@ def train_run(run_dir: Path, spec: dict, ds, plan: Plan) -> dict:
     _write_json(spec_file, spec)
     cfg_file = run_dir / "model-config.json"
     _write_json(cfg_file, spec["config"])
-    every = max(1, min(250, spec["steps"] // 4))
+    # Validation, loss plot and checkpoint a few times a run (every step would dominate a short one).
+    every = min(250, spec["steps"] // 4) if spec["steps"] >= 40 else spec["steps"]
     argv = ["--data", spec["data"], "--out", str(run_dir), "--config", str(cfg_file), "--steps", str(spec["steps"]),
             "--batch-size", str(spec["batch_size"]), "--seed", str(spec["seed"]), "--threads", str(plan.threads),
+            "--pool", str(plan.pool),
             "--val-every", str(every), "--ckpt-every", str(every), "--log-every", str(max(1, min(25, every)))]
     if spec["steps"] < 100:
         argv += ["--warmup", str(max(1, spec["steps"] // 5))]
     if last.is_file():
         argv.append("--resume")
+    elif (run_dir / "metrics.jsonl").is_file():  # left by a start interrupted before its first checkpoint
+        (run_dir / "metrics.jsonl").unlink()
     import argparse
 
     parser = argparse.ArgumentParser()
@@ -191,9 +202,11 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
     protocol_id = _digest(protocol)
     run_dir.mkdir(parents=True, exist_ok=True)
     eval_file = run_dir / "eval.json"
-    last = run_dir / "last.pt"
+    last = Path(variant.checkpoint) if variant.kind == "checkpoint" else run_dir / "last.pt"
     stamp = None
-    if variant.kind == "trained":
+    if variant.kind in ("trained", "checkpoint"):
+        if not last.is_file():
+            raise SystemExit(f"{last}: no such checkpoint to evaluate")
         stamp = f"{last.stat().st_size}:{last.stat().st_mtime_ns}"
     if eval_file.is_file():
         cached = json.loads(eval_file.read_text())
@@ -216,7 +229,7 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
         m["id"], m["frames"] = sid, len(seq.vertices)
         per.append(m)
         if sid == protocol["figure_id"]:
-            figure["trajectory"] = frames[:, protocol["trajectory_vertices"]]
+            figure["trajectory"] = frames[:, [t["vertex"] for t in protocol["trajectory_vertices"]]]
             if pair:
                 figure["opening"] = frames[:, pair[0], 1] - frames[:, pair[1], 1]
         for k, pick in enumerate(protocol["contact"]):
@@ -224,7 +237,7 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
                 figure[f"contact_{k}"] = frames[pick["frame"]]
     result = {"protocol": protocol_id, "checkpoint": stamp, "variant": variant.slug, "run_seed": run_seed,
               "per_sequence": per, "clamped_actions": clamped, "inference_s": infer_s, "policy_steps": steps, **info}
-    if variant.kind == "trained":
+    if variant.kind in ("trained", "checkpoint"):
         from .streaming import stream_offline_difference
 
         seq = ds[protocol["figure_id"]]
@@ -260,10 +273,11 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
     from ..policy.model import count_parameters
     from ..policy.stream import TorchRuntime, gaussian_noise, run_stream
 
-    state = read_checkpoint(run_dir / "last.pt")
-    model = load_model(run_dir / "last.pt")
+    path = Path(variant.checkpoint) if variant.kind == "checkpoint" else run_dir / "last.pt"
+    state = read_checkpoint(path)
+    model = load_model(path)
     if not np.allclose(model.template.numpy(), tmpl, atol=1e-6):
-        raise SystemExit(f"{run_dir}: the model's template is not the dataset's; metrics would be meaningless")
+        raise SystemExit(f"{path}: the model's template is not the dataset's; metrics would be meaningless")
     rt = TorchRuntime(model)
     k = plan.ddim_steps or model.cfg.inference_steps
     seed = plan.seed + run_seed

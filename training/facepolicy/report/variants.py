@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-# A Λ = exp(-β r²) that equals 1 in float32 for any displacement the data reaches (r < 10 m):
-# "without adaptive scaling" is then a = ε·D exactly, through the same code path.
+# A Λ = exp(-β r²) within 1e-10 of 1 for any displacement the data reaches (r < 10 m):
+# "without adaptive scaling" is then a = ε·D to float32 precision, through the same code path.
 NO_SCALING_BETA = 1e-12
 
 
@@ -15,13 +15,14 @@ class Variant:
     slug: str  # run folder name under runs/report/
     label: str  # the table row
     group: str  # which comparison it belongs to
-    kind: str = "trained"  # "trained", or a baseline without training: "static", "jaw"
+    kind: str = "trained"  # "trained"; "checkpoint" (evaluate an existing one); baselines "static", "jaw"
     overrides: dict = field(default_factory=dict)  # ModelConfig fields
     seeds: int = 1
     paper: str = ""  # what the paper claims for it
-    # A whole-sequence example is ~16 policy windows long: a quarter of the batch keeps its memory
-    # and step time near the others' (same steps; each step still sees more frames).
+    # Every variant sees the same frames per step: a whole-sequence example is horizon/16 policy
+    # windows long, so its batch is that much smaller (32 windows of 16 frames = 2 clips of 256).
     batch_divisor: int = 1
+    checkpoint: str = ""  # kind "checkpoint": the training checkpoint evaluated
 
     def run_names(self) -> list[str]:
         if self.kind != "trained":
@@ -51,7 +52,8 @@ def all_variants(longest_clip_frames: int, seeds: int = 3) -> list[Variant]:
         Variant("no-scaling", "w/o adaptive scaling (Λ = 1)", "action definition",
                 overrides={"beta": NO_SCALING_BETA}, paper="worse"),
         Variant("no-policy", "w/o policy loop (plain diffusion over the whole sequence)", "diffusion policy",
-                overrides=whole_sequence_overrides(longest_clip_frames), batch_divisor=4, paper="worse"),
+                overrides=(whole := whole_sequence_overrides(longest_clip_frames)),
+                batch_divisor=max(1, whole["horizon"] // 16), paper="worse"),
         Variant("h8", "H, N_obs, N_act = 8, 4, 4", "horizon", overrides={"horizon": 8, "n_obs": 4, "n_act": 4},
                 paper="worse (too little context)"),
         Variant("h24", "H, N_obs, N_act = 24, 12, 12", "horizon", overrides={"horizon": 24, "n_obs": 12, "n_act": 12},
@@ -60,6 +62,12 @@ def all_variants(longest_clip_frames: int, seeds: int = 3) -> list[Variant]:
         Variant("no-vel", "w/o L_vel", "loss", overrides={"loss_vel": 0.0}, paper="worse, FDD most"),
         Variant("no-diff", "w/o L_diff", "loss", overrides={"loss_diff": 0.0}, paper="worse, FDD most"),
     ]
+
+
+def shipped_variant(checkpoint: str) -> Variant:
+    """An existing checkpoint (the shipped default model) evaluated under the same protocol."""
+    return Variant("shipped", f"shipped default model (`{checkpoint}`, its own training budget)", "method",
+                   kind="checkpoint", checkpoint=checkpoint)
 
 
 def select(variants: list[Variant], names: str | None) -> list[Variant]:
