@@ -1,8 +1,11 @@
 """What every speech engine returns, and how a missing engine is reported."""
 from __future__ import annotations
 
+import os
+import pickle
 import shutil
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,3 +109,31 @@ def run_program(args: list[str], what: str) -> subprocess.CompletedProcess:
         return subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S)
     except subprocess.TimeoutExpired:
         raise SynthesisError(f"{what}: {args[0]} did not finish within {TIMEOUT_S} s") from None
+
+
+def call_in_fresh_fork(fn: Callable[[], object], crash_message: str):
+    """Run `fn` in a child forked from this process and return its result (or raise its
+    exception). Engines whose synthesis carries hidden state from one call to the next (noise
+    generators, glottal phase) give the same output for the same input this way, because every
+    call starts from the state of the never-used engine."""
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: send the result or the exception, exit without cleanup
+        os.close(read_fd)
+        try:
+            payload = pickle.dumps(fn())
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+            payload = pickle.dumps(exc)
+        with os.fdopen(write_fd, "wb") as f:
+            f.write(payload)
+        os._exit(0)
+    os.close(write_fd)
+    with os.fdopen(read_fd, "rb") as f:
+        payload = f.read()
+    os.waitpid(pid, 0)
+    if not payload:
+        raise SynthesisError(crash_message)
+    result = pickle.loads(payload)
+    if isinstance(result, BaseException):
+        raise result
+    return result

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import os
-import pickle
 import unicodedata
 import zlib
 from functools import lru_cache
 
 import numpy as np
 
-from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, fill_gaps, pcm16_to_float
+from .base import EngineUnavailable, Phones, Speech, SynthesisError, Voice, call_in_fresh_fork, fill_gaps, pcm16_to_float
 from .timing import move_stop_onsets
 
 AUDIO_OUTPUT_SYNCHRONOUS = 2
@@ -90,30 +88,13 @@ class EspeakEngine:
         generator) from one utterance to the next, so the same text came out a few samples
         different depending on what was said before; a child forked from the never-used engine
         always starts from the same state, which makes the corpus reproducible (~40 ms a call)."""
-        read_fd, write_fd = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # child: synthesize, send the result or the exception, exit without cleanup
-            os.close(read_fd)
+        def in_child() -> Speech:
             # Breathy variants draw noise from libc's rand(), whose state is whatever this process
             # did before: seed it from the utterance itself.
             _libc().srand(zlib.crc32(f"{voice.name}|{text}".encode()))
-            try:
-                payload = pickle.dumps(self._synthesize_here(text, voice))
-            except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
-                payload = pickle.dumps(exc)
-            with os.fdopen(write_fd, "wb") as f:
-                f.write(payload)
-            os._exit(0)
-        os.close(write_fd)
-        with os.fdopen(read_fd, "rb") as f:
-            payload = f.read()
-        os.waitpid(pid, 0)
-        if not payload:
-            raise SynthesisError(f"espeak-ng crashed synthesizing {text!r} with {voice.name}")
-        result = pickle.loads(payload)
-        if isinstance(result, BaseException):
-            raise result
-        return result
+            return self._synthesize_here(text, voice)
+
+        return call_in_fresh_fork(in_child, f"espeak-ng crashed synthesizing {text!r} with {voice.name}")
 
     def _synthesize_here(self, text: str, voice: Voice) -> Speech:
         if self.lib.espeak_SetVoiceByName(voice.name.encode()) != 0:

@@ -4,13 +4,11 @@ only, so phone timings come from forced alignment with pocketsphinx's English ac
 from __future__ import annotations
 
 import json
-import os
-import pickle
 
 import numpy as np
 
 from .align import Aligner, words_for_alignment  # noqa: F401 (re-exported for text selection)
-from .base import EngineUnavailable, Speech, SynthesisError, Voice, fill_gaps, require_program, run_program
+from .base import EngineUnavailable, Speech, SynthesisError, Voice, call_in_fresh_fork, fill_gaps, require_program, run_program
 
 
 class PiperEngine:
@@ -69,27 +67,7 @@ class PiperEngine:
     def _vits_forked(self, ids: list[int], length_scale: float) -> np.ndarray:
         """VITS samples noise inside the graph; a child forked from the unused session draws the
         same noise every time, which keeps the corpus reproducible."""
-        read_fd, write_fd = os.pipe()
-        pid = os.fork()
-        if pid == 0:
-            os.close(read_fd)
-            try:
-                payload = pickle.dumps(self._vits(ids, length_scale))
-            except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
-                payload = pickle.dumps(exc)
-            with os.fdopen(write_fd, "wb") as f:
-                f.write(payload)
-            os._exit(0)
-        os.close(write_fd)
-        with os.fdopen(read_fd, "rb") as f:
-            payload = f.read()
-        os.waitpid(pid, 0)
-        if not payload:
-            raise SynthesisError("the Piper voice crashed")
-        out = pickle.loads(payload)
-        if isinstance(out, BaseException):
-            raise out
-        return out
+        return call_in_fresh_fork(lambda: self._vits(ids, length_scale), "the Piper voice crashed")
 
     def synthesize(self, text: str, voice: Voice) -> Speech:
         if voice.name != "joe":
