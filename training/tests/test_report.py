@@ -95,8 +95,7 @@ def test_rerun_reuses_runs_and_reproduces_the_report(report):
     before = (out / "quality.md").read_text()
     assert main(argv(root, runs, out, cfg)) == 0
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/last.pt")} == stamps
-    strip = lambda t: re.sub(r"\d+\.\d min on this machine", "", t)
-    assert strip((out / "quality.md").read_text()) == strip(before)
+    assert (out / "quality.md").read_text() == before
 
 
 def test_a_run_folder_of_other_settings_is_refused(report):

@@ -15,7 +15,9 @@ import os
 import time
 from pathlib import Path
 
-FULL = {"steps": 800, "eval_sequences": 120, "fit_sequences": 60, "runs": "runs/report"}
+# Sized for the budget of 2.5 h on 2 shared CPU cores (0.75 s per training step measured
+# there under load): 16 trained runs x 600 steps, plus evaluation.
+FULL = {"steps": 600, "eval_sequences": 120, "fit_sequences": 60, "runs": "runs/report"}
 QUICK = {"steps": 30, "eval_sequences": 12, "fit_sequences": 10, "runs": "runs/report-quick"}
 
 
@@ -111,8 +113,8 @@ def run(args) -> int:
                 run_dir.mkdir(parents=True, exist_ok=True)
                 _write_json(run_dir / "unavailable.json", {"reason": str(exc)})
                 print(f"{name}: unavailable: {exc}")
-    path = write_report(args, plan, ds, protocol, variants, time.time() - t_start)
-    print(f"wrote {path}")
+    path = write_report(args, plan, ds, protocol, variants)
+    print(f"wrote {path} ({(time.time() - t_start) / 60:.1f} min)")
     return 0
 
 
@@ -154,7 +156,7 @@ def full_mode_estimate(results, plan) -> str:
             f"{'; '.join(parts)}). Speeds measured while other work shared the cores make this an upper bound.")
 
 
-def write_report(args, plan, ds, protocol, variants, elapsed_s: float) -> Path:
+def write_report(args, plan, ds, protocol, variants) -> Path:
     from . import figures
     from .markdown import Context, write
     from .results import collect
@@ -191,7 +193,9 @@ def write_report(args, plan, ds, protocol, variants, elapsed_s: float) -> Path:
                   ddim=f"{plan.ddim_steps} steps" if plan.ddim_steps else "with each model's own step count",
                   scaling=scaling_stats(ds, protocol["ids"]), figures=drawn,
                   estimate=full_mode_estimate(results, plan) if plan.mode != "full" else "",
-                  elapsed_s=elapsed_s, fps=float(ds.fps))
+                  compute_s=sum(e["inference_s"] + (e.get("trained_s", 0.0) if r.variant.kind == "trained" else 0.0)
+                                for r in results.values() for e in r.runs),
+                  fps=float(ds.fps))
     text = write(ctx, results, protocol)
     path = out / "quality.md"
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")

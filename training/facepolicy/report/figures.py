@@ -13,7 +13,7 @@ from ..datasets.base import VISEME_CLASSES
 # Which variants the figures show (all of them would be unreadable), and how.
 SHOWN = [("full", "3DFacePolicy", "tab:blue", "-"), ("regression", "regression", "tab:orange", "-"),
          ("no-action", "w/o action", "tab:green", "-"), ("no-policy", "w/o policy loop", "tab:red", "-"),
-         ("jaw", "loudness → jawOpen", "0.45", "--")]
+         ("jaw", "loudness → jawOpen", "0.45", "--"), ("shipped", "shipped default model", "tab:purple", "-")]
 
 
 def _plt():
@@ -25,9 +25,9 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig, path: Path, dpi: int = 110) -> None:
     tmp = path.with_name(path.stem + f".tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=dpi)
     _plt().close(fig)
     os.replace(tmp, path)
 
@@ -56,7 +56,7 @@ def trajectories(path: Path, ds, protocol: dict, results: dict) -> None:
             ax.plot(t, (traj[:, row, axis] - tmpl[v, axis]) * 1e3, color=colour, ls=style, lw=1.3, label=label)
         ax.set_ylabel(f"{pick['name']} (v{v})\n{'xyz'[axis]} offset (mm)", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, ncol=6, loc="upper right")
+    axes[0, 0].legend(fontsize=7, ncol=7, loc="lower left", bbox_to_anchor=(0, 1.0), frameon=False)
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(f"Lip-vertex trajectories, {protocol['figure_id']} (red: /p b m/); seed-0 run of each model",
                  fontsize=9)
@@ -119,7 +119,7 @@ def contact_sheet(path: Path, ds, protocol: dict, results: dict) -> None:
     fig.suptitle("Mouths at a few phonemes (middle frame of the longest segment of each class); seed-0 runs",
                  fontsize=9)
     fig.tight_layout(rect=(0.08, 0, 1, 1))
-    _save(fig, path)
+    _save(fig, path, dpi=90)  # flat-shaded polygons compress badly; this keeps the file near 0.5 MB
 
 
 def gt_opening_by_class(ds, protocol: dict) -> dict[str, float]:
