@@ -9,13 +9,11 @@ VOCASET is captured at 60 fps and read at 30 by taking every second frame ([::2]
 does); BIWI is 25 fps. Splits are by subject (FaceFormer's subject lists)."""
 from __future__ import annotations
 
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
-import soundfile as sf
-from scipy.signal import resample_poly
 
+from .audio import read_mono
 from .base import DatasetError, Sequence, check_split
 from .restricted_pickle import load_pickle
 
@@ -143,15 +141,7 @@ class FaceFormerDataset:
     def __getitem__(self, id: str) -> Sequence:
         if id not in self.files:
             raise KeyError(f"{self.root}: no sequence {id!r}")
-        wav = self.files[id][0]
-        try:
-            audio, sr = sf.read(wav, dtype="float32", always_2d=True)
-        except Exception as exc:
-            raise DatasetError(f"{wav}: unreadable audio ({exc})") from exc
-        audio = audio.mean(axis=1)
-        if sr != SAMPLE_RATE:
-            r = Fraction(SAMPLE_RATE, sr)
-            audio = resample_poly(audio, r.numerator, r.denominator).astype(np.float32)
+        audio = read_mono(self.files[id][0], SAMPLE_RATE)
         vertices = self._vertices(id)
         return Sequence(id=id, speaker=self.subject_of[id], language=LAYOUTS[self.kind]["language"],
                         audio=audio, vertices=vertices, phones=None, viseme_ids=None)

@@ -10,9 +10,8 @@ import re
 from pathlib import Path
 
 import numpy as np
-import soundfile as sf
-from scipy.signal import resample_poly
 
+from .audio import read_mono
 from .base import DatasetError, Sequence, check_split
 
 DEFAULT_ROOT = Path("/usr/share/ktuberling/sounds/en")
@@ -58,17 +57,7 @@ class RealWordsDataset:
     def __getitem__(self, id: str) -> Sequence:
         from ..animation import animate
 
-        path = self.files[id]
-        try:
-            audio, sr = sf.read(path, dtype="float32", always_2d=True)
-        except Exception as exc:
-            raise DatasetError(f"{path}: unreadable audio ({exc})") from exc
-        audio = audio.mean(axis=1)
-        if sr != SAMPLE_RATE:
-            from fractions import Fraction
-
-            r = Fraction(SAMPLE_RATE, sr)
-            audio = resample_poly(audio, r.numerator, r.denominator).astype(np.float32)
+        audio = read_mono(self.files[id], SAMPLE_RATE)
         from ..speech.base import fill_gaps
 
         phones = fill_gaps(self.aligner.align(audio, SAMPLE_RATE, word_of(id)), len(audio) / SAMPLE_RATE)
