@@ -165,24 +165,23 @@ def write_report(args, plan, ds, protocol, variants) -> Path:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = collect(plan.runs, variants, _digest(protocol), plan.seed)
-    prefix = ""  # the same file names in every mode: quality.md says which mode made them
     drawn: dict[str, str] = {}
     any_model = any(r.ok and r.figures for r in results.values())
     if any_model:
-        figures.trajectories(out / f"{prefix}trajectories.png", ds, protocol, results)
-        drawn["trajectories"] = f"{prefix}trajectories.png"
+        figures.trajectories(out / "trajectories.png", ds, protocol, results)
+        drawn["trajectories"] = "trajectories.png"
     else:
         drawn["trajectories"] = "no model evaluated yet"
     if protocol["mouth_pair"]:
-        figures.mouth_opening(out / f"{prefix}mouth-opening.png", figures.gt_opening_by_class(ds, protocol), results)
-        drawn["mouth-opening"] = f"{prefix}mouth-opening.png"
+        figures.mouth_opening(out / "mouth-opening.png", figures.gt_opening_by_class(ds, protocol), results)
+        drawn["mouth-opening"] = "mouth-opening.png"
     else:
         drawn["mouth-opening"] = f"not drawn: {protocol['mouth_note']}"
     if not protocol["contact"] or not hasattr(ds, "template_asset") or not hasattr(ds, "manifest"):
         drawn["contact-sheet"] = "not drawn: needs viseme labels and the template mesh of a facepolicy corpus"
     elif any_model:
-        figures.contact_sheet(out / f"{prefix}contact-sheet.png", ds, protocol, results)
-        drawn["contact-sheet"] = f"{prefix}contact-sheet.png"
+        figures.contact_sheet(out / "contact-sheet.png", ds, protocol, results)
+        drawn["contact-sheet"] = "contact-sheet.png"
     else:
         drawn["contact-sheet"] = "no model evaluated yet"
     seconds = sum(len(ds[i].vertices) for i in protocol["ids"]) / float(ds.fps)
