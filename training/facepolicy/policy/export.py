@@ -204,6 +204,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
 
     from .package import OnnxRuntime
     from .stream import run_stream
+    from .windows import audio_window_start
 
     cfg = model.cfg
     rng = np.random.default_rng(seed)
@@ -241,7 +242,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     for i, s in enumerate(result.steps):
         steps.append({
             "c": s["c"],
-            "audio_window_start": int(_window_start(cfg, s["c"])),
+            "audio_window_start": int(audio_window_start(cfg, s["c"])),
             "audio_window": g.add(f"stream/step{i}/audio_window", s["audio_window"]),
             "audio_features": g.add(f"stream/step{i}/audio_features", s["audio_features"]),
             "states": g.add(f"stream/step{i}/states", s["states"]),
@@ -256,12 +257,6 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     g.finish({"cases": cases, "stream": stream,
               "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
     return {"file": "golden/index.json"}
-
-
-def _window_start(cfg, c):
-    from .windows import audio_window_start
-
-    return audio_window_start(cfg, c)
 
 
 def build_manifest(model, template, folder: Path, trained: bool, golden: dict, training: dict | None) -> dict:

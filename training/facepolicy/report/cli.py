@@ -78,11 +78,11 @@ def run(args) -> int:
     from ..datasets import open_dataset
     from .measures import MeasureUnavailable
     from .runner import (
-        _write_json,
         evaluate_run,
         load_or_make_protocol,
         run_spec,
         train_run,
+        write_json_atomic,
     )
     from .variants import all_variants, select, shipped_variant
 
@@ -111,7 +111,7 @@ def run(args) -> int:
                 print(f"{name}: evaluated ({time.time() - t0:.0f} s)", flush=True)
             except MeasureUnavailable as exc:
                 run_dir.mkdir(parents=True, exist_ok=True)
-                _write_json(run_dir / "unavailable.json", {"reason": str(exc)})
+                write_json_atomic(run_dir / "unavailable.json", {"reason": str(exc)})
                 print(f"{name}: unavailable: {exc}")
     path = write_report(args, plan, ds, protocol, variants)
     print(f"wrote {path} ({(time.time() - t_start) / 60:.1f} min)")
@@ -160,11 +160,11 @@ def write_report(args, plan, ds, protocol, variants) -> Path:
     from . import figures
     from .markdown import Context, write
     from .results import collect
-    from .runner import _digest
+    from .runner import protocol_digest, write_json_atomic
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = collect(plan.runs, variants, _digest(protocol), plan.seed)
+    results = collect(plan.runs, variants, protocol_digest(protocol), plan.seed)
     drawn: dict[str, str] = {}
     any_model = any(r.ok and r.figures for r in results.values())
     if any_model:
@@ -201,7 +201,5 @@ def write_report(args, plan, ds, protocol, variants) -> Path:
     tmp.write_text(text)
     os.replace(tmp, path)
     summary = {slug: {"status": r.status, **{m: s.mean for m, s in r.summary.items()}} for slug, r in results.items()}
-    _json_tmp = out / f".summary.tmp{os.getpid()}.json"
-    _json_tmp.write_text(json.dumps({"mode": plan.mode, "results": summary}, indent=1) + "\n")
-    os.replace(_json_tmp, out / "summary.json")
+    write_json_atomic(out / "summary.json", {"mode": plan.mode, "results": summary})
     return path

@@ -54,13 +54,13 @@ class Plan:
     mode: str = "full"
 
 
-def _write_json(path: Path, data) -> None:
+def write_json_atomic(path: Path, data) -> None:
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     os.replace(tmp, path)
 
 
-def _digest(data) -> str:
+def protocol_digest(data) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -124,7 +124,7 @@ def load_or_make_protocol(ds, plan: Plan) -> dict:
     protocol = make_protocol(ds, plan)
     if path.is_file() and json.loads(path.read_text()) != protocol:
         print(f"{path}: the evaluation protocol changed; runs will be re-evaluated (trained models are kept)")
-    _write_json(path, protocol)
+    write_json_atomic(path, protocol)
     return protocol
 
 
@@ -155,9 +155,9 @@ def train_run(run_dir: Path, spec: dict, ds, plan: Plan) -> dict:
         state = read_checkpoint(last)
         if state["step"] >= spec["steps"]:
             return {"status": "trained", "step": state["step"], "trained_s": state.get("trained_s", 0.0)}
-    _write_json(spec_file, spec)
+    write_json_atomic(spec_file, spec)
     cfg_file = run_dir / "model-config.json"
-    _write_json(cfg_file, spec["config"])
+    write_json_atomic(cfg_file, spec["config"])
     # Validation, loss plot and checkpoint a few times a run (every step would dominate a short one).
     every = min(250, spec["steps"] // 4) if spec["steps"] >= 40 else spec["steps"]
     argv = ["--data", spec["data"], "--out", str(run_dir), "--config", str(cfg_file), "--steps", str(spec["steps"]),
@@ -181,7 +181,7 @@ def train_run(run_dir: Path, spec: dict, ds, plan: Plan) -> dict:
         state = read_checkpoint(last) if last.is_file() else {}
         status = {"status": "failed", "reason": f"training stopped on a non-finite loss (see {run_dir / 'train.log'})",
                   "step": state.get("step", 0)}
-        _write_json(failed, status)
+        write_json_atomic(failed, status)
         return status
     state = read_checkpoint(last)
     return {"status": "trained", "step": state["step"], "trained_s": state.get("trained_s", 0.0)}
@@ -199,7 +199,7 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
 
     from ..policy.windows import policy_steps
 
-    protocol_id = _digest(protocol)
+    protocol_id = protocol_digest(protocol)
     run_dir.mkdir(parents=True, exist_ok=True)
     eval_file = run_dir / "eval.json"
     last = Path(variant.checkpoint) if variant.kind == "checkpoint" else run_dir / "last.pt"
@@ -247,7 +247,7 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
     tmp = run_dir / f"eval.tmp{os.getpid()}.npz"
     np.savez_compressed(tmp, **{k: np.asarray(v, np.float32) for k, v in figure.items()})
     os.replace(tmp, run_dir / "eval.npz")
-    _write_json(eval_file, result)
+    write_json_atomic(eval_file, result)
     return result
 
 
