@@ -16,7 +16,9 @@ export type FacePolicyErrorCode =
   | 'mic-failed'
   | 'webgpu-lost'
   | 'inference-failed'
-  | 'golden-mismatch';
+  | 'golden-mismatch'
+  | 'export-failed'
+  | 'recording-unsupported';
 
 export class FacePolicyError extends Error {
   readonly code: FacePolicyErrorCode;

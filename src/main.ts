@@ -15,6 +15,13 @@ import { FileSession } from './stream/file-session';
 import { MicSession } from './stream/mic-session';
 import { LivePlot } from './ui/plot';
 import { TestHook } from './ui/test-hook';
+import { createArkitSolver, type ArkitSolver } from './face/arkit-solve';
+import { AnimationRecord } from './export/animation-record';
+import { exportAnimationGltf, exportTemplateOf, MAX_VERTEX_ANIMATION_FRAMES } from './export/gltf-export';
+import { encodeFramesFile } from './export/frames-file';
+import { recordWebM } from './export/webm-recorder';
+import { ReplaySession } from './export/replay';
+import { baseName, downloadBlob } from './export/download';
 import type { BackendInfo, BackendPreference } from '../workers/protocol';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -36,6 +43,9 @@ const ui = {
   rtf: $('rtf'),
   source: $('source'),
   plot: $<HTMLCanvasElement>('plot'),
+  exportGltf: $<HTMLButtonElement>('export-gltf'),
+  exportFrames: $<HTMLButtonElement>('export-frames'),
+  recordVideo: $<HTMLButtonElement>('record-video'),
 };
 
 const params = new URLSearchParams(location.search);
@@ -52,10 +62,15 @@ let model: LoadedModel | undefined;
 let client: InferenceClient | undefined;
 let rest: Float32Array | undefined;
 let meter: MouthMeter | undefined;
-let session: FileSession | MicSession | undefined;
+let session: FileSession | MicSession | ReplaySession | undefined;
+let faceTemplate: FaceTemplate | undefined;
+/** Solves each frame's ARKit weights; undefined for a template without ARKit targets. */
+let solver: ArkitSolver | undefined;
+/** The frames of the last playback, for export. */
+let lastAnimation: AnimationRecord | undefined;
 
 /** The stream driving the face; the renderer draws every display frame only while there is one. */
-function setSession(s: FileSession | MicSession | undefined): void {
+function setSession(s: FileSession | MicSession | ReplaySession | undefined): void {
   session = s;
   renderer.animating = s !== undefined;
 }
@@ -108,6 +123,13 @@ async function boot(): Promise<void> {
     throw new FacePolicyError('template-invalid', `${m.template.file} has ${template.vertexCount} vertices in "${m.template.mesh}", the manifest expects ${m.vertex_count}. Re-export the model.`);
   }
   rest = template.restPositions;
+  faceTemplate = template;
+  try {
+    solver = createArkitSolver(template);
+  } catch (e) {
+    // Still a working face: exports then carry the vertex animation only.
+    console.warn((e as Error).message);
+  }
   const tTemplate = performance.now();
   meter = new MouthMeter(rest, m.regions.lip);
   ui.loadLabel.textContent = 'Starting inference…';
@@ -115,12 +137,13 @@ async function boot(): Promise<void> {
   client = await InferenceClient.create(model, rest, { backend: backendPref, threads });
   client.events = {
     frames: (e) => {
-      if (session?.streamId !== e.stream) return;
+      if (!session || session instanceof ReplaySession || session.streamId !== e.stream) return;
       const size = rest!.length;
       for (let k = 0; k < e.vertices.length / size && e.first + k < 1e6; k++) {
         hook.frameOpenings[e.first + k] = meter!.opening(e.vertices.subarray(k * size, (k + 1) * size));
       }
       session.onFrames(e);
+      recordFrames(e.first, e.vertices);
       hook.framesReceived = e.first + e.vertices.length / size;
       hook.steps.push({ ms: e.stepMs, rtf: e.realTimeFactor });
       ui.latency.textContent = `${e.stepMs.toFixed(0)} ms`;
@@ -195,6 +218,108 @@ setInterval(() => {
   hook.onSampled(session instanceof FileSession ? session.playbackTime : performance.now() / 1000, opening);
 }, 1000 / 30);
 
+/** A new playback replaces the animation the export buttons act on. */
+function startRecord(record: AnimationRecord): void {
+  lastAnimation = record;
+  ui.exportGltf.disabled = ui.exportFrames.disabled = ui.recordVideo.disabled = true;
+}
+
+/** Keeps the frames for export and solves their ARKit weights as they arrive (main thread). */
+function recordFrames(first: number, vertices: Float32Array): void {
+  if (!lastAnimation) return;
+  try {
+    lastAnimation.push(first, vertices);
+  } catch (e) {
+    // Export is a side job: a gap in the record must not stop the face.
+    console.warn(`Export disabled for this playback: ${(e as Error).message}`);
+    lastAnimation = undefined;
+    ui.exportGltf.disabled = ui.exportFrames.disabled = ui.recordVideo.disabled = true;
+    return;
+  }
+  if (solver) {
+    const before = lastAnimation.solvedCount, t0 = performance.now();
+    const solved = lastAnimation.weights(solver).length;
+    if (solved > before) hook.arkitMs.push((performance.now() - t0) / (solved - before));
+  }
+  hook.animationFrames = lastAnimation.frameCount;
+  const ready = lastAnimation.frameCount > 1;
+  ui.exportGltf.disabled = ui.exportFrames.disabled = !ready;
+  ui.recordVideo.disabled = !ready || !lastAnimation.audio;
+}
+
+async function downloadGltf(): Promise<void> {
+  const record = lastAnimation;
+  if (!record || !faceTemplate || !model) return;
+  clearMessage();
+  try {
+    const frames = record.allFrames();
+    const long = frames.length > MAX_VERTEX_ANIMATION_FRAMES;
+    const weights = solver ? record.weights(solver) : undefined;
+    if (long && !weights) throw new FacePolicyError('export-failed', `The animation is longer than the ${MAX_VERTEX_ANIMATION_FRAMES / record.fps} s a glTF vertex animation holds, and the template has no ARKit targets. Download the frames file instead.`);
+    // Decompresses the template's KTX2 texture (on a WebGL context of its own) so it can go in the file.
+    const textureUtils = await import('three/examples/jsm/utils/WebGLTextureUtils.js');
+    const glb = await exportAnimationGltf({
+      template: exportTemplateOf(faceTemplate), frames, fps: record.fps, weights, names: solver?.names, vertexAnimation: !long, textureUtils,
+    });
+    downloadBlob(new Blob([glb], { type: 'model/gltf-binary' }), `${baseName(record.source)}.glb`);
+    if (long) showMessage('info', `The glTF holds the ARKit animation only: its vertex animation is limited to ${MAX_VERTEX_ANIMATION_FRAMES / record.fps} s (one morph target per frame). The frames file has every frame.`, 'export-long');
+    else if (record.truncated) showMessage('info', `Only the first ${record.duration.toFixed(0)} s were kept for export.`, 'export-truncated');
+  } catch (e) {
+    showError(e, 'export-failed', 'The glTF could not be exported');
+  }
+}
+
+function downloadFrames(): void {
+  const record = lastAnimation;
+  if (!record || !model) return;
+  clearMessage();
+  try {
+    const blob = encodeFramesFile({ fps: record.fps, frames: record.allFrames(), weights: solver && record.weights(solver), names: solver?.names, model: model.manifest.name });
+    downloadBlob(blob, `${baseName(record.source)}.fpframes`);
+    if (record.truncated) showMessage('info', `Only the first ${record.duration.toFixed(0)} s were kept for export.`, 'export-truncated');
+  } catch (e) {
+    showError(e, 'export-failed', 'The frames file could not be written');
+  }
+}
+
+/** Plays the last animation again with its sound (no inference) and records the canvas. */
+async function recordVideo(): Promise<void> {
+  const record = lastAnimation;
+  if (!record) return;
+  await stopSession();
+  clearMessage();
+  let replay: ReplaySession | undefined;
+  try {
+    replay = new ReplaySession(record);
+    setSession(replay);
+    hook.state = 'recording';
+    hook.recording = null;
+    ui.stop.disabled = false;
+    ui.recordVideo.disabled = true;
+    ui.recordVideo.textContent = 'Recording…';
+    const r = await recordWebM({
+      canvas: ui.canvas, audioContext: replay.context, source: replay.output, durationSec: replay.duration,
+      startSound: () => replay!.start(0.05),
+    });
+    if (session !== replay) {
+      showMessage('info', 'The recording was stopped; nothing was saved.', 'recording-stopped');
+      return;
+    }
+    hook.recording = { mimeType: r.mimeType, fallback: r.fallback, bytes: r.blob.size };
+    downloadBlob(r.blob, `${baseName(record.source)}.webm`);
+    if (r.fallback) showMessage('info', `Recorded as ${r.mimeType}: this browser does not record VP8/Opus WebM.`, 'recording-fallback');
+  } catch (e) {
+    showError(e, 'recording-unsupported', 'The video could not be recorded');
+  } finally {
+    ui.recordVideo.textContent = 'Record video';
+    ui.recordVideo.disabled = !lastAnimation?.audio;
+    if (replay && session === replay) {
+      await stopSession();
+      hook.state = 'ended';
+    }
+  }
+}
+
 async function stopSession(): Promise<void> {
   const s = session;
   setSession(undefined);
@@ -223,6 +348,7 @@ async function playFile(file: File): Promise<void> {
       peak: audio.channels.reduce((m, ch) => ch.reduce((a, v) => Math.max(a, Math.abs(v)), m), 0),
     };
     hook.state = 'buffering';
+    startRecord(new AnimationRecord({ fps: model.manifest.fps, rest: rest!, audio, source: file.name }));
     const s = new FileSession(audio, client, model.manifest, rest!, {
       ddimSteps: Number(ui.steps.value),
       onStatus: (st) => { hook.state = st.state; hook.stalls = st.stalls; hook.audioSent = st.sent; hook.playbackTime = st.time; },
@@ -244,6 +370,7 @@ async function toggleMic(): Promise<void> {
   ui.mic.disabled = true;
   try {
     hook.reset();
+    startRecord(new AnimationRecord({ fps: model.manifest.fps, rest: rest!, source: 'microphone' }));
     const s = await MicSession.start(client, model.manifest, rest!, Number(ui.steps.value), (st) => {
       ui.source.textContent = `${s.deviceLabel} · face ${Math.round(st.latency * 1000)} ms behind`;
       hook.micLatency = st.latency;
@@ -263,6 +390,9 @@ async function toggleMic(): Promise<void> {
 
 ui.mic.addEventListener('click', () => void toggleMic());
 ui.stop.addEventListener('click', () => void stopSession());
+ui.exportGltf.addEventListener('click', () => void downloadGltf());
+ui.exportFrames.addEventListener('click', () => downloadFrames());
+ui.recordVideo.addEventListener('click', () => void recordVideo());
 ui.steps.addEventListener('input', () => {
   ui.stepsValue.textContent = ui.steps.value;
   client?.setDdimSteps(Number(ui.steps.value));

@@ -6,6 +6,7 @@
 import { FacePolicyError, toFacePolicyError } from '../src/errors';
 import type { Manifest } from '../src/model/manifest';
 import { AudioStream, gaussianNoise, PolicyStream } from '../src/policy/stream';
+import { GraphClock } from './graph-clock';
 import { OrtGraphs, type Ort } from './ort-graphs';
 import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from './protocol';
 
@@ -34,8 +35,11 @@ let gpuDevice: GPUDevice | undefined;
 let gpuLost: string | undefined;
 
 interface Stream { id: number; loop: PolicyStream; audio: AudioStream; ended: boolean }
-let stream: Stream | undefined;
+/** Every open stream (several faces share this worker and its sessions), in turn order. */
+const streams = new Map<number, Stream>();
 let busy = false;
+/** Prefix URL of onnxruntime-web's .mjs/.wasm files, when they are not next to this worker. */
+let wasmPaths: string | undefined;
 
 const post = (msg: FromWorker, transfer: Transferable[] = []) => scope.postMessage(msg, transfer);
 
@@ -49,23 +53,27 @@ async function handle(msg: ToWorker): Promise<void> {
         if (!manifest || !graphs || !template) throw new FacePolicyError('model-load-failed', 'start before the model was loaded');
         const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed));
         loop.ddimSteps = msg.ddimSteps;
-        stream = { id: msg.stream, loop, audio: new AudioStream(), ended: false };
+        streams.set(msg.stream, { id: msg.stream, loop, audio: new AudioStream(), ended: false });
         break;
       }
-      case 'audio':
-        if (stream?.id === msg.stream) { stream.audio.append(msg.samples); void pump(); }
+      case 'audio': {
+        const s = streams.get(msg.stream);
+        if (s) { s.audio.append(msg.samples); void pump(); }
         break;
-      case 'end':
-        if (stream?.id === msg.stream) { stream.ended = true; void pump(); }
+      }
+      case 'end': {
+        const s = streams.get(msg.stream);
+        if (s) { s.ended = true; void pump(); }
         break;
+      }
       case 'stop':
-        if (stream?.id === msg.stream) stream = undefined;
+        streams.delete(msg.stream);
         break;
       case 'config':
         if (!manifest?.scheduler.timesteps[String(msg.ddimSteps)]) {
           throw new FacePolicyError('inference-failed', `this model supports DDIM step counts ${Object.keys(manifest?.scheduler.timesteps ?? {}).join(', ')}, not ${msg.ddimSteps}`);
         }
-        if (stream) stream.loop.ddimSteps = msg.ddimSteps;
+        for (const s of streams.values()) if (msg.stream === undefined || s.id === msg.stream) s.loop.ddimSteps = msg.ddimSteps;
         break;
       case 'selftest':
         try {
@@ -88,6 +96,7 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   manifest = msg.manifest;
   buffers = msg.graphs;
   template = msg.template;
+  wasmPaths = msg.wasmPaths;
   const cores = scope.navigator.hardwareConcurrency || 1;
   // Threads need SharedArrayBuffer, i.e. cross-origin isolation; without it ORT would silently use 1.
   // One core is left to the page, which renders every frame.
@@ -116,6 +125,7 @@ async function createWebGpu(): Promise<OrtGraphs> {
   if (!adapter) throw new Error('no WebGPU adapter is available');
   const ort = (await import('onnxruntime-web/webgpu')) as unknown as Ort;
   ort.env.logLevel = 'error';
+  if (wasmPaths) ort.env.wasm.wasmPaths = wasmPaths;
   ort.env.wasm.numThreads = 1;
   const device = await adapter.requestDevice({
     requiredLimits: {
@@ -145,6 +155,7 @@ async function createWebGpu(): Promise<OrtGraphs> {
 async function createWasm(): Promise<OrtGraphs> {
   const ort = (await import('onnxruntime-web/wasm')) as unknown as Ort;
   ort.env.logLevel = 'error';
+  if (wasmPaths) ort.env.wasm.wasmPaths = wasmPaths;
   ort.env.wasm.numThreads = wasmThreads;
   ort.env.wasm.simd = true;
   const g = await OrtGraphs.create(ort, manifest!, buffers!, 'wasm');
@@ -166,7 +177,7 @@ async function fallBackToWasm(reason: string): Promise<void> {
   const old = graphs;
   graphs = await createWasm();
   info = { backend: 'wasm', threads: wasmThreads, fallbackReason: reason };
-  if (stream) stream.loop.graphs = graphs;
+  for (const s of streams.values()) s.loop.graphs = graphs;
   gpuDevice = undefined;
   gpuLost = undefined;
   void old?.release();
@@ -213,54 +224,74 @@ async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
   return { passed: maxError <= g.tolerance, maxError, tolerance: g.tolerance, backend: info!, ms: performance.now() - t0 };
 }
 
-/** Runs every policy step whose audio has arrived, one at a time. */
+/**
+ * Runs every policy step whose audio has arrived, one at a time. Streams take turns step by
+ * step on the one set of sessions, so several faces advance together.
+ */
 function pump(): Promise<void> {
   if (busy) return Promise.resolve();
   busy = true;
   return exclusive(pumpSteps);
 }
 
+/** The first stream, in turn order, that can run a step now; finished streams are closed on the way. */
+function nextReady(): Stream | undefined {
+  for (const s of [...streams.values()]) {
+    const { loop, audio } = s;
+    const total = s.ended ? loop.framesForSamples(audio.received) : Infinity;
+    if (audio.received >= loop.samplesNeeded() || (s.ended && loop.c < total - 1)) return s;
+    if (s.ended && loop.c >= total - 1) {
+      post({ type: 'done', stream: s.id, frames: total, clampedActions: loop.clampedActions });
+      streams.delete(s.id);
+    }
+  }
+  return undefined;
+}
+
 async function pumpSteps(): Promise<void> {
   try {
-    for (;;) {
-      const s = stream;
-      if (!s) break;
-      const { loop, audio } = s;
-      const total = s.ended ? loop.framesForSamples(audio.received) : Infinity;
-      const ready = audio.received >= loop.samplesNeeded() || (s.ended && loop.c < total - 1);
-      if (!ready) {
-        if (s.ended && loop.c >= total - 1) {
-          post({ type: 'done', stream: s.id, frames: total, clampedActions: loop.clampedActions });
-          stream = undefined;
-        }
-        break;
-      }
-      if (gpuLost && info?.backend === 'webgpu') await fallBackToWasm(gpuLost);
-      const window = audio.window(loop.audioWindowStart(), loop.audioWindow);
-      const first = loop.c + 1;
-      const t0 = performance.now();
-      let frames: Float32Array;
+    for (let s = nextReady(); s; s = nextReady()) {
+      // Its turn is taken: to the back of the queue.
+      streams.delete(s.id);
+      streams.set(s.id, s);
       try {
-        frames = await loop.step(window);
+        await runStep(s);
       } catch (e) {
-        if (info?.backend !== 'webgpu') throw e;
-        // A failed step changes nothing in the loop's state: redo it on WASM.
-        await fallBackToWasm(gpuLost ?? `WebGPU failed while running: ${(e as Error).message}`);
-        frames = await loop.step(window);
+        const err = toFacePolicyError(e, 'inference-failed', 'A policy step failed');
+        post({ type: 'error', code: err.code, message: err.message, stream: s.id, fatal: false });
+        streams.delete(s.id);
       }
-      const stepMs = performance.now() - t0;
-      if (stream !== s) break; // stopped meanwhile
-      audio.discard(loop.audioWindowStart());
-      post({
-        type: 'frames', stream: s.id, first, vertices: frames, nextSamplesNeeded: loop.samplesNeeded(),
-        stepMs, realTimeFactor: stepMs / ((1000 * loop.nAct) / loop.fps),
-      }, [frames.buffer]);
     }
-  } catch (e) {
-    const err = toFacePolicyError(e, 'inference-failed', 'A policy step failed');
-    post({ type: 'error', code: err.code, message: err.message, stream: stream?.id, fatal: false });
-    stream = undefined;
   } finally {
     busy = false;
   }
+}
+
+async function runStep(s: Stream): Promise<void> {
+  const { loop, audio } = s;
+  if (gpuLost && info?.backend === 'webgpu') await fallBackToWasm(gpuLost);
+  const window = audio.window(loop.audioWindowStart(), loop.audioWindow);
+  const first = loop.c + 1;
+  const clock = new GraphClock(loop.graphs);
+  loop.graphs = clock;
+  const t0 = performance.now();
+  let frames: Float32Array;
+  try {
+    frames = await loop.step(window);
+  } catch (e) {
+    loop.graphs = clock.inner;
+    if (info?.backend !== 'webgpu') throw e;
+    // A failed step changes nothing in the loop's state: redo it on WASM.
+    await fallBackToWasm(gpuLost ?? `WebGPU failed while running: ${(e as Error).message}`);
+    frames = await loop.step(window);
+  }
+  const stepMs = performance.now() - t0;
+  const parts = loop.graphs === clock ? clock.parts(stepMs) : undefined;
+  if (loop.graphs === clock) loop.graphs = clock.inner;
+  if (streams.get(s.id) !== s) return; // stopped meanwhile
+  audio.discard(loop.audioWindowStart());
+  post({
+    type: 'frames', stream: s.id, first, vertices: frames, nextSamplesNeeded: loop.samplesNeeded(),
+    stepMs, realTimeFactor: stepMs / ((1000 * loop.nAct) / loop.fps), parts,
+  }, [frames.buffer]);
 }

@@ -19,15 +19,21 @@ export type ToWorker =
       backend: BackendPreference;
       /** WASM threads; 0 = choose (needs cross-origin isolation to exceed 1). */
       threads: number;
+      /** URL prefix of onnxruntime-web's .mjs/.wasm files (the library build); default: next to the worker. */
+      wasmPaths?: string;
     }
-  /** Starts a new stream from the neutral face; any previous stream is dropped. */
+  /**
+   * Starts a new stream from the neutral face. Other streams go on: several faces share one
+   * worker, their steps take turns. A page with one face stops its old stream itself.
+   */
   | { type: 'start'; stream: number; ddimSteps: number; seed: number }
   /** Audio at the model's rate, appended to the stream. */
   | { type: 'audio'; stream: number; samples: Float32Array }
   /** No more audio: emit the remaining frames (silence after the end). */
   | { type: 'end'; stream: number }
   | { type: 'stop'; stream: number }
-  | { type: 'config'; ddimSteps: number }
+  /** DDIM steps for one stream, or for every open stream when `stream` is left out. */
+  | { type: 'config'; ddimSteps: number; stream?: number }
   /** Runs the model's golden streaming case on the current backend (a self-test of this browser). */
   | { type: 'selftest'; id: number; golden: GoldenStream }
   /** Destroys the WebGPU device, exactly what a lost GPU does to a running session (tests). */
@@ -69,6 +75,19 @@ export interface StepTiming {
   stepMs: number;
   /** stepMs over the audio duration the step produces. */
   realTimeFactor: number;
+  /** Where the step's time went; absent for a step redone on WASM after a WebGPU failure. */
+  parts?: StepParts;
+}
+
+/** One policy step's wall time by part, ms. */
+export interface StepParts {
+  audioEncoderMs: number;
+  perceptionMs: number;
+  /** All K denoiser calls together, and each one. */
+  denoiserMs: number;
+  denoiserCallMs: number[];
+  /** The rest: DDIM updates, action inverse, accumulation, copies. */
+  otherMs: number;
 }
 
 export type FromWorker =

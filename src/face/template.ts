@@ -22,7 +22,16 @@ export interface TemplateLoadOptions {
   /** Directory that holds basis_transcoder.{js,wasm}, for KTX2 textures. */
   transcoderPath?: string;
   renderer?: THREE.WebGLRenderer;
+  /**
+   * false: leave out KTX2 (Basis) textures instead of transcoding them, and draw such surfaces in
+   * a plain clay colour. three.js's Basis transcoder compiles code at run time, which a
+   * Content-Security-Policy without 'unsafe-eval' forbids.
+   */
+  compressedTextures?: boolean;
 }
+
+/** Untextured surfaces (compressedTextures: false): a light clay tone instead of plain white. */
+const CLAY = 0xcfc3b8;
 
 /**
  * Loads a glTF head. Works for uncompressed files as well as meshopt/KTX2-compressed ones, so the
@@ -33,7 +42,11 @@ export async function loadTemplate(data: ArrayBuffer, url: string, opts: Templat
   const loader = new GLTFLoader();
   loader.setMeshoptDecoder(MeshoptDecoder);
   let ktx2: KTX2Loader | undefined;
-  if (opts.renderer) {
+  const skipKtx2 = opts.compressedTextures === false;
+  if (skipKtx2) {
+    // Replaces the built-in handler; GLTFLoader treats a texture that resolves to null as absent.
+    loader.register(() => ({ name: 'KHR_texture_basisu', loadTexture: () => Promise.resolve(null as unknown as THREE.Texture) }));
+  } else if (opts.renderer) {
     ktx2 = new KTX2Loader().setTranscoderPath(opts.transcoderPath ?? '/vendor/basis/').detectSupport(opts.renderer);
     loader.setKTX2Loader(ktx2);
   }
@@ -47,6 +60,12 @@ export async function loadTemplate(data: ArrayBuffer, url: string, opts: Templat
     ktx2?.dispose();
   }
   const scene = gltf.scene;
+  if (skipKtx2) {
+    scene.traverse((o) => {
+      const m = (o as THREE.Mesh).material as THREE.MeshStandardMaterial | undefined;
+      if (m?.isMeshStandardMaterial && !m.map) m.color.setHex(CLAY);
+    });
+  }
   let driven: THREE.Mesh | undefined;
   const names: string[] = [];
   scene.traverse((o) => {

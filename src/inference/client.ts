@@ -20,8 +20,9 @@ export interface InferenceEvents {
 }
 
 /**
- * The page's handle on the inference worker: one model, one stream at a time. This is the API
- * the demo and any embedding build on; it knows nothing about audio devices or rendering.
+ * The page's handle on the inference worker: one model, any number of streams (their steps take
+ * turns in the worker). This is the API the demo and the embedding build on; it knows nothing
+ * about audio devices or rendering.
  */
 export class InferenceClient {
   private worker: Worker;
@@ -30,12 +31,14 @@ export class InferenceClient {
   private selfTests = new Map<number, (r: SelfTestResult) => void>();
   info?: BackendInfo;
   events: InferenceEvents = {};
+  /** More receivers besides `events`, e.g. one per face sharing this worker. */
+  private listeners = new Set<InferenceEvents>();
 
   private constructor(worker: Worker) {
     this.worker = worker;
   }
 
-  static async create(model: LoadedModel, template: Float32Array, opts: { backend?: BackendPreference; threads?: number } = {}): Promise<InferenceClient> {
+  static async create(model: LoadedModel, template: Float32Array, opts: { backend?: BackendPreference; threads?: number; wasmPaths?: string } = {}): Promise<InferenceClient> {
     const worker = new InferenceWorker({ name: 'facepolicy-inference' });
     const client = new InferenceClient(worker);
     const ready = new Promise<BackendInfo>((resolve, reject) => {
@@ -50,7 +53,7 @@ export class InferenceClient {
     const graphs = { ...model.graphs };
     client.send({
       type: 'init', manifest: model.manifest, graphs, template: template.slice(),
-      backend: opts.backend ?? 'auto', threads: opts.threads ?? 0,
+      backend: opts.backend ?? 'auto', threads: opts.threads ?? 0, wasmPaths: opts.wasmPaths,
     }, Object.values(graphs));
     client.info = await ready;
     worker.onmessage = (e: MessageEvent<FromWorker>) => client.dispatch(e.data);
@@ -61,14 +64,21 @@ export class InferenceClient {
     this.worker.postMessage(msg, transfer);
   }
 
+  /** Adds a receiver of worker events; returns the function that removes it. */
+  addListener(events: InferenceEvents): () => void {
+    this.listeners.add(events);
+    return () => this.listeners.delete(events);
+  }
+
   private dispatch(m: FromWorker): void {
+    const receivers = [this.events, ...this.listeners];
     switch (m.type) {
-      case 'frames': this.events.frames?.(m); break;
-      case 'done': this.events.done?.(m); break;
-      case 'backend': this.info = m.info; this.events.backend?.(m.info); break;
+      case 'frames': for (const r of receivers) r.frames?.(m); break;
+      case 'done': for (const r of receivers) r.done?.(m); break;
+      case 'backend': this.info = m.info; for (const r of receivers) r.backend?.(m.info); break;
       case 'error': {
         const err = Object.assign(new FacePolicyError(m.code as FacePolicyErrorCode, m.message), { stream: m.stream });
-        this.events.error?.(err);
+        for (const r of receivers) r.error?.(err);
         break;
       }
       case 'selftest': this.selfTests.get(m.id)?.(m.result); this.selfTests.delete(m.id); break;
@@ -97,8 +107,9 @@ export class InferenceClient {
     this.send({ type: 'stop', stream });
   }
 
-  setDdimSteps(steps: number): void {
-    this.send({ type: 'config', ddimSteps: steps });
+  /** DDIM steps of one stream, or of every open stream. */
+  setDdimSteps(steps: number, stream?: number): void {
+    this.send({ type: 'config', ddimSteps: steps, stream });
   }
 
   /** Runs the model's golden streaming case on the backend in use and reports the largest error. */

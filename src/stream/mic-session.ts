@@ -26,13 +26,24 @@ export class MicSession {
   private delay = -1;
   private stopped = false;
 
-  private constructor(private readonly client: InferenceClient, private readonly manifest: Manifest, template: Float32Array, ddimSteps: number, private readonly onStatus?: (s: MicStatus) => void) {
+  private constructor(
+    private readonly client: InferenceClient,
+    private readonly manifest: Manifest,
+    template: Float32Array,
+    ddimSteps: number,
+    private readonly onStatus?: (s: MicStatus) => void,
+    private readonly onAudio?: (samples: Float32Array) => void,
+  ) {
     this.timeline = new FrameTimeline(manifest.fps, template.length, Infinity, template);
     this.stream = client.start(ddimSteps);
   }
 
-  static async start(client: InferenceClient, manifest: Manifest, template: Float32Array, ddimSteps: number, onStatus?: (s: MicStatus) => void): Promise<MicSession> {
-    const session = new MicSession(client, manifest, template, ddimSteps, onStatus);
+  /** `onAudio` sees every captured batch (model rate) before it goes to the worker, e.g. to keep it. */
+  static async start(
+    client: InferenceClient, manifest: Manifest, template: Float32Array, ddimSteps: number,
+    onStatus?: (s: MicStatus) => void, onAudio?: (samples: Float32Array) => void,
+  ): Promise<MicSession> {
+    const session = new MicSession(client, manifest, template, ddimSteps, onStatus, onAudio);
     try {
       session.mic = await Microphone.open(manifest.sample_rate, (samples) => session.onSamples(samples));
     } catch (e) {
@@ -61,6 +72,7 @@ export class MicSession {
     this.captured += samples.length;
     // The batch just delivered ends now; its first sample was captured a batch earlier.
     if (this.captureStart < 0) this.captureStart = now - samples.length / this.manifest.sample_rate;
+    this.onAudio?.(samples);
     this.client.pushAudio(this.stream, samples);
   }
 

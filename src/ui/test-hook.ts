@@ -12,7 +12,7 @@ export class TestHook {
   /** Where the load time went (ms): download + sha256, template parse, sessions + warm-up. */
   loadMs: { fetchAndVerify: number; template: number; backend: number } | null = null;
   fps = 0;
-  state: 'idle' | 'buffering' | 'playing' | 'ended' | 'stopped' | 'mic' = 'idle';
+  state: 'idle' | 'buffering' | 'playing' | 'ended' | 'stopped' | 'mic' | 'recording' = 'idle';
   framesReceived = 0;
   framesShown = 0;
   stalls = 0;
@@ -29,6 +29,11 @@ export class TestHook {
   frameOpenings: number[] = [];
   /** Per policy step: wall time and real-time factor. */
   steps: { ms: number; rtf: number }[] = [];
+  /** Frames kept for export from the last playback, and the ARKit solve's main-thread ms per frame. */
+  animationFrames = 0;
+  arkitMs: number[] = [];
+  /** The last video recording: its type, whether that is a fallback, its size. */
+  recording: { mimeType: string; fallback: boolean; bytes: number } | null = null;
   private latest: Float32Array | null = null;
   selfTest: () => Promise<SelfTestResult> = () => Promise.reject(new Error('not ready'));
   loseGpuDevice: () => void = () => {};
@@ -42,6 +47,8 @@ export class TestHook {
     this.trace = [];
     this.frameOpenings = [0]; // frame 0 is the template
     this.steps = [];
+    this.animationFrames = 0;
+    this.arkitMs = [];
     this.error = null;
   }
 

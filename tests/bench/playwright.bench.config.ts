@@ -1,12 +1,26 @@
+import { resolve } from 'node:path';
 import { defineConfig } from '@playwright/test';
 import base from '../../playwright.config';
 
-// Timings, not tests: run with `npm run bench:web`, never as part of `npm test`.
+const PORT = 4175;
+
+// Benchmarks, not tests: `npm run bench` (never part of `npm test`). One browser at a time, on
+// its own port, so that a test server elsewhere cannot be picked up by mistake.
 export default defineConfig({
   ...base,
   testDir: '.',
   testMatch: '*.bench.ts',
-  globalSetup: '../e2e/global-setup.ts',
-  timeout: 600_000,
+  globalSetup: './setup.ts',
+  globalTeardown: './report.ts',
+  timeout: 30 * 60_000,
+  retries: 0,
   outputDir: '../../bench-results/playwright',
+  use: { ...base.use, baseURL: `http://127.0.0.1:${PORT}` },
+  webServer: {
+    ...base.webServer,
+    command: `npx vite build --logLevel warn && npx vite preview --port ${PORT} --strictPort --host 127.0.0.1`,
+    url: `http://127.0.0.1:${PORT}/`,
+    cwd: resolve(import.meta.dirname, '../..'),
+    reuseExistingServer: false,
+  } as NonNullable<typeof base.webServer>,
 });

@@ -1,60 +1,147 @@
-import { mkdirSync, writeFileSync } from 'node:fs';
+import { existsSync, readdirSync, readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
-import { test } from '@playwright/test';
+import { test, type BrowserContext, type Page } from '@playwright/test';
 import { chromiumArgs } from '../../playwright.config';
-import { dropFile, fixture, hook, manifestJson, waitReady } from '../e2e/helpers';
+import { waitReady } from '../e2e/helpers';
+import {
+  BENCH_FIXTURES, budget, f, instrument, manifest, nativeBenchmark, readSections, ROOT, stats, stepSeconds, STEP_COUNTS,
+  table, writeSection, type NativeResult, type Stats,
+} from './lib';
+import { stepTable, timeSteps, type WebRun } from './steps';
 
-// Wall time of whole policy steps (audio encoder + perception + K denoiser calls + inverse +
-// accumulate) in the inference worker, in headless Chromium, streaming a 5.8 s espeak-ng file.
-// WebGPU here is SwiftShader (software): timed once at K = 1 for completeness, not for speed.
+// Policy-step speed in headless Chromium: whole steps and their parts, as the inference worker
+// measures them while it streams a file through the demo page (11.5 s of espeak-ng speech).
+// Then the same step on native onnxruntime, the model's FLOPs, and the MatMul ceiling of both.
 
-const manifest = manifestJson();
-const stepSeconds = manifest.windows.n_act / manifest.fps;
-const rows: string[] = [];
-const loads: string[] = [];
-const results: unknown[] = [];
+test.use({ launchOptions: { executablePath: '/usr/bin/chromium', args: chromiumArgs } });
 
-function stats(ms: number[]) {
-  const s = [...ms].sort((a, b) => a - b);
-  const q = (p: number) => s[Math.min(s.length - 1, Math.floor(p * s.length))];
-  return { n: s.length, median: q(0.5), p90: q(0.9), min: s[0] };
+const THREADS = [1, 2];
+test('policy step on WASM, 1 and 2 threads', async ({ page }) => {
+  await instrument(page);
+  const runs: WebRun[] = [];
+  for (const threads of THREADS) {
+    await page.goto(`/?backend=wasm&threads=${threads}`);
+    await waitReady(page, 300_000);
+    const info = await page.evaluate(() => (window as any).__facepolicy.backend);
+    for (const k of STEP_COUNTS) {
+      runs.push({ backend: info.backend, threads: info.threads, k, ...(await timeSteps(page, k, resolve(BENCH_FIXTURES, 'speech_x2_48k.wav'))) });
+    }
+  }
+  const verdicts = runs.filter((r) => r.k === manifest.scheduler.default_steps).map((r) =>
+    budget(`policy step p95 ≤ 100 ms at the default K (WASM, ${r.threads} thread${r.threads > 1 ? 's' : ''})`, `p95 ${f(r.step.p95)} ms, RTF ${f(r.rtfP95, 2)} at p95`, r.step.p95 <= 100));
+  writeSection('2-policy-step', `Policy step, headless Chromium, ${manifest.name} model (N_act ${manifest.windows.n_act} frames = ${f(stepSeconds * 1000, 0)} ms of animation per step; RTF = seconds animated per second of compute)`, [stepTable(runs), '', ...verdicts].join('\n'), runs);
+});
+
+// ---------------------------------------------------------------- native, FLOPs, MatMul ceiling
+
+const isolated = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp', 'Cross-Origin-Resource-Policy': 'same-origin' };
+
+/** The onnxruntime-web build the app's inference worker imports, as the preview server serves it. */
+function ortChunk(): string {
+  const name = readdirSync(resolve(ROOT, 'dist/assets')).find((n) => /^ort\.wasm\.bundle\.min-.*\.js$/.test(n));
+  if (!name) throw new Error('dist/assets has no ort.wasm.bundle chunk: the app build did not run or changed its onnxruntime-web import');
+  return `/assets/${name}`;
 }
 
-test.use({ launchOptions: { executablePath: '/usr/bin/chromium', args: [...chromiumArgs, ...(process.env.BENCH_WEBGPU ? ['--enable-unsafe-webgpu'] : [])] } });
+// A module worker that times MatMul graphs on that same onnxruntime-web build (its pthreads
+// load the chunk from the server, as the app's do).
+const MATMUL_WORKER = `
+self.onmessage = async (e) => {
+  const { threads, graphs, repeat, ortUrl } = e.data;
+  try {
+    const ort = await import(ortUrl);
+    ort.env.wasm.numThreads = threads;
+    const out = [];
+    for (const g of graphs) {
+      const res = await fetch(g.url);
+      if (!res.ok) throw new Error(g.url + ': HTTP ' + res.status + ' ' + (await res.text()));
+      const bytes = new Uint8Array(await res.arrayBuffer());
+      const s = await ort.InferenceSession.create(bytes, { executionProviders: ['wasm'], graphOptimizationLevel: 'all' });
+      const a = new ort.Tensor('float32', Float32Array.from({ length: g.m * g.k }, () => Math.random() - 0.5), [g.m, g.k]);
+      for (let i = 0; i < 3; i++) await s.run({ a });
+      const ms = [];
+      for (let i = 0; i < repeat; i++) { const t = performance.now(); await s.run({ a }); ms.push(performance.now() - t); }
+      out.push({ m: g.m, k: g.k, n: g.n, ms });
+      await s.release();
+    }
+    self.postMessage({ out, isolated: self.crossOriginIsolated });
+  } catch (err) { self.postMessage({ error: String(err && err.message || err) }); }
+};`;
 
-const configs: { backend: string; threads: number; k: number }[] = process.env.BENCH_WEBGPU
-  ? [{ backend: 'webgpu', threads: 1, k: 1 }]
-  : [1, 2].flatMap((threads) => [1, 2, 4, 8].map((k) => ({ backend: 'wasm', threads, k })));
+/** A blank isolated page, the MatMul worker and the MatMul graphs, on the app's origin. */
+async function serveBenchFiles(context: BrowserContext): Promise<void> {
+  await context.route('**/__bench/**', async (route) => {
+    const path = new URL(route.request().url()).pathname.slice('/__bench/'.length);
+    if (path === 'blank.html') return route.fulfill({ body: '<!doctype html><title>bench</title>', contentType: 'text/html', headers: isolated });
+    if (path === 'matmul.worker.mjs') return route.fulfill({ body: MATMUL_WORKER, contentType: 'text/javascript', headers: isolated });
+    const name = path.startsWith('matmul/') ? path.slice('matmul/'.length) : '';
+    const file = resolve(BENCH_FIXTURES, 'matmul', name);
+    if (!/^matmul-[\dx]+\.onnx$/.test(name) || !existsSync(file)) return route.fulfill({ status: 404, body: `no ${name} (the bench's setup writes them)` });
+    return route.fulfill({ body: readFileSync(file), contentType: 'application/octet-stream', headers: isolated });
+  });
+}
 
-test('policy step timings', async ({ page }) => {
-  for (const c of configs) {
-    await page.goto(`/?backend=${c.backend}&threads=${c.threads}`);
-    await waitReady(page, 300_000);
-    await page.locator('#steps').fill(String(c.k));
-    await dropFile(page, fixture('speech_22k.wav'));
-    await page.waitForFunction(() => (window as any).__facepolicy.state === 'ended', null, { timeout: 600_000 });
-    const h = await hook(page);
-    const s = stats(h.steps.slice(1).map((x) => x.ms)); // the first step includes ramp-up
-    const load = h.loadMs!;
-    loads.push(`| ${h.backend?.backend} | ${h.backend?.threads} | ${load.fetchAndVerify.toFixed(0)} | ${load.template.toFixed(0)} | ${load.backend.toFixed(0)} |`);
-    const row = { ...c, load, backendInUse: h.backend?.backend, threadsInUse: h.backend?.threads, ...s, rtf: s.median / 1000 / stepSeconds, stalls: h.stalls };
-    results.push(row);
-    rows.push(`| ${row.backendInUse} | ${row.threadsInUse} | ${c.k} | ${s.n} | ${s.median.toFixed(1)} | ${s.p90.toFixed(1)} | ${s.min.toFixed(1)} | ${row.rtf.toFixed(2)} | ${h.stalls} |`);
+interface MatmulRun { m: number; k: number; n: number; threads: number; ms: Stats; gflops: number }
+
+async function wasmMatmul(page: Page, threads: number, shapes: { m: number; k: number; n: number }[]): Promise<MatmulRun[]> {
+  const ortUrl = ortChunk();
+  const r = await page.evaluate(({ threads, shapes, ortUrl }) => new Promise<any>((done) => {
+    const w = new Worker('/__bench/matmul.worker.mjs', { type: 'module' });
+    w.onmessage = (e) => { done(e.data); w.terminate(); };
+    w.onerror = (e) => done({ error: e.message });
+    w.postMessage({ threads, repeat: 30, ortUrl, graphs: shapes.map((s) => ({ ...s, url: `/__bench/matmul/matmul-${s.m}x${s.k}x${s.n}.onnx` })) });
+  }), { threads, shapes, ortUrl });
+  if (r.error) throw new Error(`MatMul on onnxruntime-web failed: ${r.error}`);
+  if (threads > 1 && !r.isolated) throw new Error('the MatMul worker is not cross-origin isolated: onnxruntime-web would silently use 1 thread');
+  return r.out.map((o: { m: number; k: number; n: number; ms: number[] }) => {
+    const ms = stats(o.ms);
+    return { m: o.m, k: o.k, n: o.n, threads, ms, gflops: (2 * o.m * o.k * o.n) / ms.p50 / 1e6 };
+  });
+}
+
+test('native onnxruntime, FLOPs per step, MatMul ceiling', async ({ page, context }) => {
+  const web = readSections().find((s) => s.name === '2-policy-step')?.data as WebRun[] | undefined;
+  if (!web) throw new Error('the WASM policy-step section did not run; its numbers are needed for the ratios');
+  const native: NativeResult[] = THREADS.map((t) => nativeBenchmark(t, STEP_COUNTS));
+  const shapes = native[0].matmul.map(({ m, k, n }) => ({ m, k, n }));
+  await serveBenchFiles(context);
+  await page.goto('/__bench/blank.html');
+  const wasmMm: MatmulRun[] = [];
+  for (const t of THREADS) wasmMm.push(...(await wasmMatmul(page, t, shapes)));
+
+  const ratioRows = web.map((w) => {
+    const n = native.find((x) => x.threads === w.threads)!;
+    const ns = n.steps.find((s) => s.k === w.k)!;
+    return [w.threads, w.k, f(ns.p50), f(w.step.p50), f(w.step.p50 / ns.p50, 1),
+      `${f(w.parts.audioEncoder.p50 / n.parts.audio_encoder.p50, 1)} / ${f(w.parts.perception.p50 / n.parts.perception.p50, 1)} / ${f(w.parts.denoiserCall.p50 / n.parts.denoiser_call.p50, 1)}`];
+  });
+  const flops = native[0].flops;
+  const graphRows = Object.entries(flops.per_graph).map(([g, v]) => [g, f(v.total / 1e6, 1), Object.entries(v.by_op).map(([op, x]) => `${op} ${f(x / 1e6, 1)}`).join(', ')]);
+  const [square, shaped] = shapes;
+  const ceilRows: (string | number)[][] = [];
+  for (const w of web) {
+    const gf = flops.per_step[String(w.k)] / 1e9;
+    const mm = wasmMm.filter((x) => x.threads === w.threads);
+    ceilRows.push([`WASM (Chromium)`, w.threads, w.k, f(gf, 3), f(w.step.p50), f(gf / (w.step.p50 / 1000), 2), f(mm[0].gflops, 1), f(mm[1].gflops, 1), `${f((100 * gf) / (w.step.p50 / 1000) / mm[0].gflops, 0)} %`]);
   }
-  const table = [
-    `policy step, ${manifest.name} (${manifest.vertex_count} vertices, N_act ${manifest.windows.n_act} = ${(stepSeconds * 1000).toFixed(0)} ms of audio per step)`,
-    '| backend | threads | K | steps | median ms | p90 ms | min ms | RTF (median) | playback stalls |',
-    '|---|---|---|---|---|---|---|---|---|',
-    ...rows,
+  for (const n of native) {
+    for (const s of n.steps) {
+      const gf = flops.per_step[String(s.k)] / 1e9;
+      ceilRows.push([`native ORT`, n.threads, s.k, f(gf, 3), f(s.p50), f(gf / (s.p50 / 1000), 2), f(n.matmul[0].gflops, 1), f(n.matmul[1].gflops, 1), `${f((100 * gf) / (s.p50 / 1000) / n.matmul[0].gflops, 0)} %`]);
+    }
+  }
+  const text = [
+    `${native[0].runtime} against onnxruntime-web ${JSON.parse(readFileSync(resolve(ROOT, 'node_modules/onnxruntime-web/package.json'), 'utf8')).version} (WASM, Chromium), same model, same machine, same run.`,
     '',
-    'model load (ms): download + sha256 of graphs and template, template parse, sessions + warm-up run',
-    '| backend | threads | fetch + verify | template | sessions + warm-up |',
-    '|---|---|---|---|---|',
-    ...loads,
+    table(['threads', 'K', 'native step p50 ms', 'WASM step p50 ms', 'WASM / native', 'WASM / native per call: audio enc. / perception / denoiser'], ratioRows),
+    '',
+    'FLOPs per graph call (matrix ops: MatMul, Gemm, Conv, ConvTranspose, Einsum, GRU; a multiply-add = 2 FLOPs), MFLOP:',
+    '',
+    table(['graph', 'MFLOP', 'by op'], graphRows),
+    '',
+    `Achieved throughput per policy step against one MatMul's throughput in the same backend: ${square.m}×${square.k}×${square.n} (compute-bound) and ${shaped.m}×${shaped.k}×${shaped.n} (the denoiser's input projection, memory-bound):`,
+    '',
+    table(['backend', 'threads', 'K', 'GFLOP per step', 'step p50 ms', 'achieved GFLOP/s', `MatMul ${square.m}³ GFLOP/s`, `MatMul ${shaped.m}×${shaped.k}×${shaped.n} GFLOP/s`, `step / ${square.m}³ ceiling`], ceilRows),
   ].join('\n');
-  console.log(`\n${table}\n`);
-  const out = resolve(import.meta.dirname, '../../bench-results');
-  mkdirSync(out, { recursive: true });
-  writeFileSync(resolve(out, `web-policy-step${process.env.BENCH_WEBGPU ? '-webgpu' : ''}.json`), JSON.stringify(results, null, 2));
-  writeFileSync(resolve(out, `web-policy-step${process.env.BENCH_WEBGPU ? '-webgpu' : ''}.md`), `${table}\n`);
+  writeSection('3-native-flops', 'Native onnxruntime, FLOPs and the MatMul ceiling', text, { native, wasmMatmul: wasmMm });
 });

@@ -14,6 +14,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("facepolicy.policy.evaluate", "evaluate a checkpoint or exported model on a test split"),
     "export": ("facepolicy.policy.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
     "animate": ("facepolicy.policy.animate", "animate an audio file with an exported model"),
+    "realvoice": ("facepolicy.policy.real_voice", "check lip sync on real recorded voices: closures, opening, rest in silence and noise"),
     "report": ("facepolicy.report.cli", "train and evaluate the quality report's variants; write reports/quality.md"),
 }
 

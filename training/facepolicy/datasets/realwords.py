@@ -20,6 +20,9 @@ THEMES = re.compile(r"^(egypt|moon|pizzeria|tv)_")
 SPELLING = {"palmtree": "palm tree", "fallingstar": "falling star", "moonwalker": "moon walker", "ufo": "u f o",
             "sphynx": "sphinx", "broccolli": "broccoli"}
 SAMPLE_RATE = 16000
+# The checkout's shipped model, whose template head the reference faces are built on unless the
+# caller names another (a model folder or a template folder: both hold template.glb + regions.json).
+SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "default"
 
 
 def word_of(stem: str) -> str:
@@ -31,7 +34,9 @@ class RealWordsDataset:
     fps = 30.0
     sample_rate = SAMPLE_RATE
 
-    def __init__(self, root: str | Path = DEFAULT_ROOT, template_dir: str | Path = "/work/main/build/template"):
+    def __init__(self, root: str | Path = DEFAULT_ROOT, template_dir: str | Path | None = None):
+        """template_dir: the head the reference faces are animated on: a model folder (its
+        template.glb) or a `facepolicy template` output folder; default the shipped model's."""
         from ..animation import SpeakerStyle, UpperFaceModel
         from ..speech.align import Aligner
         from ..template import load_template
@@ -40,6 +45,11 @@ class RealWordsDataset:
         self.files = {p.stem: p for p in sorted(self.root.glob("*.ogg")) + sorted(self.root.glob("*.wav"))}
         if not self.files:
             raise DatasetError(f"{self.root}: no .ogg/.wav recordings (install the Debian package ktuberling-data)")
+        template_dir = Path(template_dir) if template_dir is not None else SHIPPED_MODEL
+        if not (template_dir / "template.glb").is_file() or not (template_dir / "regions.json").is_file():
+            raise DatasetError(
+                f"{template_dir}: no template.glb + regions.json to build the real words' reference faces on; "
+                "pass template_dir= a model folder (e.g. models/default) or a `facepolicy template` output folder")
         self.template_asset = load_template(template_dir)
         self.template = self.template_asset.neutral
         self.lip, self.upper_face = self.template_asset.lip, self.template_asset.upper_face

@@ -143,8 +143,40 @@ class HubertAudioEncoder(nn.Module):
         return self.proj(torch.einsum("hm,bmc->bhc", self.to_frames, hidden))
 
 
+class WhisperAudioEncoder(nn.Module):
+    """Whisper tiny.en's pretrained encoder (whisper.py) behind the same boundary: it reads exactly
+    the step's window (positions 0..n-1, as in training), its 50 fps frame j is centred at sample
+    320 j; features are interpolated to the frame centres and projected. Frozen by default: then
+    only the projection (and everything after it) trains."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        from .whisper import FRAME_STRIDE, WIDTH, WhisperEncoder
+
+        self.whisper = WhisperEncoder(cfg.audio_window).load_ctranslate2()
+        self.frozen = cfg.whisper_frozen
+        if self.frozen:
+            self.whisper.requires_grad_(False)
+        pos = feature_positions(cfg) / FRAME_STRIDE
+        self.register_buffer("to_frames", torch.tensor(interpolation_matrix(pos, self.whisper.n_frames)))
+        self.proj = nn.Linear(WIDTH, cfg.audio_dim)
+
+    def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, W) -> (B, H, audio_dim)
+        if self.frozen:
+            self.whisper.eval()
+            with torch.no_grad():  # no activations kept for a backward pass that never reaches it
+                hidden = self.whisper(audio)
+        else:
+            hidden = self.whisper(audio)
+        return self.proj(torch.einsum("hm,bmc->bhc", self.to_frames, hidden))
+
+
 def make_audio_encoder(cfg: ModelConfig) -> nn.Module:
-    return HubertAudioEncoder(cfg) if cfg.audio_encoder == "hubert" else AudioEncoder(cfg)
+    if cfg.audio_encoder == "hubert":
+        return HubertAudioEncoder(cfg)
+    if cfg.audio_encoder == "whisper":
+        return WhisperAudioEncoder(cfg)
+    return AudioEncoder(cfg)
 
 
 class StateEncoder(nn.Module):

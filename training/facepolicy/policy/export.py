@@ -331,6 +331,11 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         for name in ("template.glb", "regions.json", "NOTICE"):
             if (Path(template.path) / name).is_file():
                 shutil.copyfile(Path(template.path) / name, tmp / name)
+        if model.cfg.audio_encoder == "whisper":  # its weights come with their own licence notice
+            from .whisper import NOTICE
+
+            with open(tmp / "NOTICE", "a") as f:
+                f.write(NOTICE)
         # Keep hand-written docs that live beside an existing export (TRAINING.md, config.json).
         for keep in ("TRAINING.md", "config.json", "README.md"):
             if (out / keep).is_file():

@@ -16,8 +16,9 @@ import time
 from pathlib import Path
 
 # Sized for the budget of 2.5 h on 2 shared CPU cores (0.75 s per training step measured
-# there under load): 16 trained runs x 600 steps, plus evaluation.
-FULL = {"steps": 600, "eval_sequences": 120, "fit_sequences": 60, "runs": "runs/report"}
+# there under load): 16 trained runs x 600 steps, plus evaluation of 60 test sequences each
+# (evaluation is a third of a run's time; 60 keeps every test voice at 7-8 sequences).
+FULL = {"steps": 600, "eval_sequences": 60, "fit_sequences": 60, "runs": "runs/report"}
 QUICK = {"steps": 30, "eval_sequences": 12, "fit_sequences": 10, "runs": "runs/report-quick"}
 
 

@@ -1,0 +1,205 @@
+import type { LoadProgress } from '../model/loader';
+import type { BackendPreference } from '../../workers/protocol';
+import { FacePlayer, type AudioInput, type CameraOptions, type FaceEventMap, type FaceOptions } from './face-player';
+
+// Constructed stylesheets: no <style> element, so a strict style-src needs no 'unsafe-inline',
+// and nothing leaks into (or in from) the host page.
+const css = `
+:host { display: inline-block; position: relative; width: 300px; height: 300px; overflow: hidden; contain: content; }
+:host([hidden]) { display: none; }
+canvas { display: block; width: 100%; height: 100%; touch-action: none; outline: none; }
+.status { position: absolute; left: 0; right: 0; bottom: 0; margin: 0; padding: 4px 8px;
+  font: 12px/1.4 system-ui, sans-serif; color: #f2f2f2; background: rgba(0, 0, 0, 0.55); }
+.status[data-kind="error"] { background: rgba(150, 24, 24, 0.9); }
+.status[hidden] { display: none; }
+`;
+let sheet: CSSStyleSheet | undefined;
+
+const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
+  'camera-yaw': 'yaw', 'camera-pitch': 'pitch', 'camera-distance': 'distance', 'camera-fov': 'fov',
+};
+
+/**
+ * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
+ * root. Attributes: model, src, autoplay, assets (base URL of the library's runtime files),
+ * steps, backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
+ * camera-distance, camera-fov. Events (on the element): progress, ready, backend, frame, error, end.
+ */
+export class FacePolicyElement extends HTMLElement {
+  static observedAttributes = ['model', 'src', 'steps', 'background', 'arkit', ...Object.keys(CAMERA_ATTRIBUTES)];
+
+  private readonly canvas: HTMLCanvasElement;
+  private readonly status: HTMLElement;
+  private face?: FacePlayer;
+  private disposeTimer?: ReturnType<typeof setTimeout>;
+
+  constructor() {
+    super();
+    const root = this.attachShadow({ mode: 'open' });
+    if (!sheet) { sheet = new CSSStyleSheet(); sheet.replaceSync(css); }
+    root.adoptedStyleSheets = [sheet];
+    this.canvas = document.createElement('canvas');
+    this.canvas.setAttribute('part', 'canvas');
+    this.canvas.setAttribute('aria-label', 'Animated 3D face');
+    this.status = document.createElement('p');
+    this.status.className = 'status';
+    this.status.setAttribute('part', 'status');
+    this.status.setAttribute('role', 'status');
+    this.status.hidden = true;
+    root.append(this.canvas, this.status);
+  }
+
+  override addEventListener<K extends keyof FaceEventMap>(type: K, listener: (this: FacePolicyElement, e: FaceEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
+  override addEventListener<K extends keyof HTMLElementEventMap>(type: K, listener: (this: FacePolicyElement, e: HTMLElementEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
+  override addEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | AddEventListenerOptions): void;
+  override addEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | AddEventListenerOptions): void {
+    super.addEventListener(type, listener, options);
+  }
+
+  /** The FacePlayer behind the element (created when the element is connected). */
+  get player(): FacePlayer | undefined {
+    return this.face;
+  }
+
+  private options(): FaceOptions {
+    const num = (name: string) => (this.hasAttribute(name) ? Number(this.getAttribute(name)) : undefined);
+    const camera: CameraOptions = {};
+    for (const [attr, key] of Object.entries(CAMERA_ATTRIBUTES)) if (this.hasAttribute(attr)) camera[key] = num(attr);
+    return {
+      model: this.getAttribute('model') ?? undefined,
+      assetsBase: this.getAttribute('assets') ?? undefined,
+      ddimSteps: num('steps'),
+      backend: (this.getAttribute('backend') as BackendPreference | null) ?? undefined,
+      threads: num('threads'),
+      background: this.getAttribute('background') ?? undefined,
+      textures: this.getAttribute('textures') === 'plain' ? 'plain' : 'all',
+      arkit: this.hasAttribute('arkit'),
+      camera,
+    };
+  }
+
+  connectedCallback(): void {
+    clearTimeout(this.disposeTimer);
+    if (this.face) return;
+    const opts = this.options();
+    if (opts.backend && !['auto', 'wasm', 'webgpu'].includes(opts.backend)) {
+      this.showStatus('error', `backend="${opts.backend}" is not one of auto, wasm, webgpu.`);
+      opts.backend = 'auto';
+    }
+    this.face = new FacePlayer(this.canvas, opts, this);
+    this.addEventListener('progress', this.onProgress);
+    this.addEventListener('ready', this.onReady);
+    this.addEventListener('error', this.onError);
+    if (opts.model) void this.loadModel();
+  }
+
+  disconnectedCallback(): void {
+    // Moving the element in the DOM disconnects and reconnects it in one task: keep the face then.
+    this.disposeTimer = setTimeout(() => {
+      this.face?.dispose();
+      this.face = undefined;
+      this.removeEventListener('progress', this.onProgress);
+      this.removeEventListener('ready', this.onReady);
+      this.removeEventListener('error', this.onError);
+    }, 0);
+  }
+
+  attributeChangedCallback(name: string, old: string | null, value: string | null): void {
+    const face = this.face;
+    if (!face || old === value) return;
+    if (name === 'model' && value) void this.loadModel();
+    else if (name === 'src' && value && this.hasAttribute('autoplay') && face.ready) void this.playUrl(value).catch(() => {});
+    else if (name === 'steps' && value) this.guard(() => face.setDdimSteps(Number(value)));
+    else if (name === 'background' && value) face.setBackground(value);
+    else if (name === 'arkit') this.guard(() => face.setArkit(value !== null));
+    else if (name in CAMERA_ATTRIBUTES) face.setCamera({ [CAMERA_ATTRIBUTES[name]]: value === null ? undefined : Number(value) });
+  }
+
+  private async loadModel(): Promise<void> {
+    try {
+      await this.face!.load(this.getAttribute('model')!);
+    } catch {
+      return; // shown and fired as `error`
+    }
+    const src = this.getAttribute('src');
+    if (src && this.hasAttribute('autoplay')) await this.playUrl(src).catch(() => {});
+  }
+
+  private guard(fn: () => void): void {
+    try { fn(); } catch (e) { this.showStatus('error', (e as Error).message); }
+  }
+
+  private requireFace(): FacePlayer {
+    if (!this.face) throw new Error('<face-policy> is not in the document yet: append it before calling its methods.');
+    return this.face;
+  }
+
+  /** Loads a model folder (default: the `model` attribute). */
+  load(modelUrl?: string): Promise<void> {
+    if (modelUrl) this.setAttribute('model', modelUrl); // attributeChangedCallback loads it
+    return modelUrl ? this.requireFace().loaded() : this.requireFace().load();
+  }
+
+  playFile(file: Blob, name?: string): Promise<void> {
+    return this.requireFace().playFile(file, name);
+  }
+
+  /** Plays an audio URL (default: the `src` attribute). */
+  playUrl(url = this.getAttribute('src') ?? ''): Promise<void> {
+    return this.requireFace().playUrl(url);
+  }
+
+  playBuffer(audio: AudioInput): Promise<void> {
+    return this.requireFace().playBuffer(audio);
+  }
+
+  startMic(): Promise<void> {
+    return this.requireFace().startMic();
+  }
+
+  stop(): void {
+    this.face?.stop();
+  }
+
+  exportGltf(opts?: Parameters<FacePlayer['exportGltf']>[0]): Promise<Blob> {
+    return this.requireFace().exportGltf(opts);
+  }
+
+  exportFrames(opts?: Parameters<FacePlayer['exportFrames']>[0]): Blob {
+    return this.requireFace().exportFrames(opts);
+  }
+
+  /** Replays the last animation with its sound and records this face as a WebM video. */
+  recordWebM(): Promise<{ blob: Blob; mimeType: string }> {
+    return this.requireFace().recordWebM();
+  }
+
+  private showStatus(kind: 'info' | 'error', text: string): void {
+    this.status.hidden = false;
+    this.status.dataset.kind = kind;
+    this.status.textContent = text;
+  }
+
+  private readonly onProgress = (e: Event) => {
+    const p = (e as CustomEvent<LoadProgress>).detail;
+    this.showStatus('info', `Loading model… ${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB`);
+  };
+
+  private readonly onReady = () => {
+    this.status.hidden = true;
+  };
+
+  private readonly onError = (e: Event) => {
+    this.showStatus('error', (e as CustomEvent<{ message: string }>).detail.message);
+  };
+}
+
+/** Registers the element under `name` (default `face-policy`); a second call is a no-op. */
+export function defineFacePolicyElement(name = 'face-policy'): void {
+  if (!customElements.get(name)) customElements.define(name, class extends FacePolicyElement {});
+}
+
+declare global {
+  // Types only: document.querySelector('face-policy') is a FacePolicyElement.
+  interface HTMLElementTagNameMap { 'face-policy': FacePolicyElement }
+}

@@ -1,0 +1,50 @@
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+import * as ort from 'onnxruntime-web';
+import { describe, expect, it } from 'vitest';
+import { validateManifest } from '../../src/model/manifest';
+import { gaussianNoise, PolicyStream } from '../../src/policy/stream';
+import { GraphClock } from '../../workers/graph-clock';
+import { OrtGraphs } from '../../workers/ort-graphs';
+import { loadGolden, MODEL_DIR, readBuffer } from './golden';
+
+ort.env.wasm.numThreads = 1;
+
+// The per-part split that the worker sends with every step (benchmarks read it).
+describe('GraphClock', () => {
+  it('times each graph call of a step without changing what the step computes', async () => {
+    const manifest = validateManifest(JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')), 'manifest.json');
+    const buffers = {
+      audio_encoder: readBuffer(resolve(MODEL_DIR, manifest.graphs.audio_encoder.file)),
+      perception: readBuffer(resolve(MODEL_DIR, manifest.graphs.perception.file)),
+      denoiser: readBuffer(resolve(MODEL_DIR, manifest.graphs.denoiser.file)),
+    };
+    const graphs = await OrtGraphs.create(ort, manifest, buffers, 'wasm');
+    const golden = loadGolden();
+    const s = golden.index.stream;
+    const template = golden.f32(s.steps[0].states as string).slice(0, manifest.vertex_count * 3);
+    const window = golden.f32(s.steps[0].audio_window as string);
+
+    const plain = new PolicyStream(manifest, template, graphs, gaussianNoise(3));
+    const clock = new GraphClock(graphs);
+    const timed = new PolicyStream(manifest, template, clock, gaussianNoise(3));
+    plain.ddimSteps = timed.ddimSteps = 4;
+    const expected = await plain.step(window);
+    const t0 = performance.now();
+    const frames = await timed.step(window);
+    const stepMs = performance.now() - t0;
+
+    expect(Array.from(frames)).toEqual(Array.from(expected));
+    const p = clock.parts(stepMs);
+    expect(p.denoiserCallMs).toHaveLength(4);
+    expect(p.denoiserMs).toBeCloseTo(p.denoiserCallMs.reduce((a, b) => a + b, 0), 9);
+    for (const ms of [p.audioEncoderMs, p.perceptionMs, ...p.denoiserCallMs, p.otherMs]) expect(ms).toBeGreaterThan(0);
+    expect(p.audioEncoderMs + p.perceptionMs + p.denoiserMs + p.otherMs).toBeCloseTo(stepMs, 6);
+    await graphs.release();
+  });
+
+  it('passes a failing call\'s error through', async () => {
+    const failing = { encodeAudio: () => Promise.reject(new Error('session lost')), observe: () => Promise.reject(new Error('x')), predictNoise: () => Promise.reject(new Error('x')) };
+    await expect(new GraphClock(failing).encodeAudio(new Float32Array(4))).rejects.toThrow('session lost');
+  });
+});

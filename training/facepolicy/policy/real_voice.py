@@ -1,0 +1,598 @@
+"""Does a model lip-sync *real* human voices? The check behind `facepolicy realvoice`.
+
+The model only ever heard synthetic voices. This runs it, through the reference streaming loop
+(closed loop, exactly as the browser does), on real recorded English words (Debian's
+ktuberling-data, datasets/realwords.py) under several listening conditions, and measures what a
+viewer sees on the midline lip gap (report/measures.py's inner-lip vertex pair):
+
+1. /p b m/ closures: a bilabial is *caught* when the gap falls to within CLOSED_MM of the
+   neutral face's gap somewhere in the phone +- WINDOW_FRAMES frames (67 ms). *False closures*:
+   runs of closed frames during speech that touch neither a bilabial's window nor a pause, per
+   10 s of speech (a closure lasts at least one 33 ms frame, so the >= 30 ms rule holds by
+   construction at 30 fps).
+2. Vowel opening: median gap (above the neutral gap) over vowel frames, over bilabial frames,
+   and the Pearson r of the gap track with the reference's (the corpus's animation rules applied
+   to the real phone timings: a timing reference, not captured motion).
+3. Rest: every word is followed by TAIL_S of digital silence or of the condition's noise; from
+   SETTLE_S into that tail, the lips' distance from the neutral template (largest over lip
+   vertices, per frame: median and max) and their per-frame motion (p95).
+4. A laptop-microphone-like chain (48 kHz capture, 100 Hz - 7 kHz band, -12 dB, noise at 25 dB
+   SNR, back to 16 kHz): closures, opening and rest again.
+5. Why the face moves in silence: in the silent tails, the model's own per-frame displacement
+   against the leak's pull back to the template (`silence_dynamics`).
+
+Every method gets the same numbers: the model, the loudness -> jawOpen heuristic (the corpus fit
+from `facepolicy eval`, fixed here so no corpus is needed) and the static template. All noise
+(the conditions' and the diffusion's) is seeded: a run is reproducible.
+
+Call it from Python to compare models or checkpoints:
+
+    from facepolicy.policy.real_voice import real_voice_check
+    a = real_voice_check("models/default")                    # exported folder: ONNX graphs
+    b = real_voice_check("runs/x/last.pt", baselines=False)   # checkpoint: PyTorch, EMA weights
+    a["results"]["model"]["silence"]["caught_pct"], b["results"]["model"]["laptop mic"]["rest_offset_p50_mm"]
+
+Two models checked with the same seed hear exactly the same audio and (for the same horizon and
+head) the same diffusion noise, so their numbers compare directly. The full check is 72 words x
+6 conditions; on one core the ONNX model alone takes a few minutes, a checkpoint (PyTorch) about
+twice as long. See `real_voice_check` for the arguments and every key of the returned dict.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+CLOSED_MM = 1.0  # lips count as closed within 1 mm of the neutral face's gap (the reference's p b m reach -0.4 mm)
+WINDOW_FRAMES = 2  # +- 67 ms around a bilabial phone
+MIN_CLOSURE_S = 0.030  # shorter predicted closures are not counted (they were mostly false in a real-voice probe)
+TAIL_S = 3.0
+SETTLE_S = 0.5
+# The loudness -> jawOpen heuristic as `facepolicy eval` fitted it on data/corpus-default's
+# training split (grid search of the lip error): fixed here so the check needs no corpus.
+HEURISTIC_GAIN = 0.2
+HEURISTIC_RANGE_DB = 30.0
+VOWEL_VISEMES = ("aa", "E", "I", "O", "U")
+GLIDES = ("j", "w", "ʍ")  # labelled with vowel visemes, but not vowels: the mouth is nearly closed
+
+FIGURE_WORDS = ("pizzeria_pepperoni", "umbrella", "pizzeria_salami")  # mid-word p, m b, m
+FIGURE_CONDITIONS = ("silence", "laptop mic")
+
+METHODS = {"model": "3DFacePolicy", "heuristic": "loudness → jawOpen", "static": "static template",
+           "reference": "reference (rules on the real timings)"}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """What is under and after each word: noise colour and RMS level (dBFS), or the mic chain."""
+    noise: str | None = None  # 'white' | 'pink'
+    level_dbfs: float = -math.inf
+    laptop_mic: bool = False
+
+
+CONDITIONS: dict[str, Condition] = {
+    "silence": Condition(),
+    "white -50 dBFS": Condition("white", -50.0),
+    "pink -50 dBFS": Condition("pink", -50.0),
+    "white -35 dBFS": Condition("white", -35.0),
+    "pink -35 dBFS": Condition("pink", -35.0),
+    "laptop mic": Condition(laptop_mic=True),
+}
+
+
+class RealVoiceError(ValueError):
+    """The check cannot run as asked; the message says what to change."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Audio conditions
+
+
+def white_noise(n: int, level_dbfs: float, rng: np.random.Generator) -> np.ndarray:
+    return (10 ** (level_dbfs / 20) * rng.standard_normal(n)).astype(np.float32)
+
+
+def pink_noise(n: int, level_dbfs: float, rng: np.random.Generator) -> np.ndarray:
+    """1/f power spectrum (white noise shaped by 1/sqrt(f) in the frequency domain), at an RMS level."""
+    spec = np.fft.rfft(rng.standard_normal(n))
+    f = np.arange(len(spec), dtype=np.float64)
+    spec[1:] /= np.sqrt(f[1:])
+    spec[0] = 0.0
+    x = np.fft.irfft(spec, n)
+    return (x / np.sqrt(np.mean(x * x)) * 10 ** (level_dbfs / 20)).astype(np.float32)
+
+
+def speech_level(audio: np.ndarray, sample_rate: int) -> float:
+    """Active-speech RMS: over the 20 ms frames within 30 dB of the loudest (pauses excluded)."""
+    n = int(0.02 * sample_rate)
+    frames = audio[: len(audio) // n * n].astype(np.float64).reshape(-1, n)
+    power = np.mean(frames ** 2, axis=1)
+    if power.max() <= 0:
+        raise RealVoiceError("the recording is all digital silence: no speech level to set an SNR against")
+    return float(np.sqrt(np.mean(power[power >= power.max() * 1e-3])))
+
+
+def laptop_mic(audio: np.ndarray, sample_rate: int, rng: np.random.Generator, snr_db: float = 25.0) -> np.ndarray:
+    """A laptop microphone, roughly: captured at 48 kHz, a 100 Hz - 7 kHz band (small capsule,
+    voice processing), 12 dB quieter, broadband noise at `snr_db` below the speech, resampled to
+    the model's rate the way an app would (polyphase)."""
+    from fractions import Fraction
+
+    from scipy.signal import butter, resample_poly, sosfilt
+
+    r = Fraction(48000, sample_rate)
+    x = resample_poly(audio.astype(np.float64), r.numerator, r.denominator)
+    x = sosfilt(butter(4, [100.0, 7000.0], btype="bandpass", fs=48000, output="sos"), x)
+    x *= 10 ** (-12 / 20)
+    level = speech_level(x, 48000)
+    x = x + level * 10 ** (-snr_db / 20) * rng.standard_normal(len(x))
+    return resample_poly(x, r.denominator, r.numerator).astype(np.float32)
+
+
+def condition_audio(word: np.ndarray, sample_rate: int, cond: Condition, rng: np.random.Generator) -> np.ndarray:
+    """The word, then TAIL_S of silence, with the condition's noise under all of it."""
+    audio = np.concatenate([word.astype(np.float32), np.zeros(int(TAIL_S * sample_rate), np.float32)])
+    if cond.laptop_mic:
+        out = laptop_mic(audio, sample_rate, rng)
+        return out[: len(audio)] if len(out) >= len(audio) else np.pad(out, (0, len(audio) - len(out)))
+    if cond.noise == "white":
+        return audio + white_noise(len(audio), cond.level_dbfs, rng)
+    if cond.noise == "pink":
+        return audio + pink_noise(len(audio), cond.level_dbfs, rng)
+    if cond.noise is not None:
+        raise RealVoiceError(f"unknown noise colour {cond.noise!r}; expected white or pink")
+    return audio
+
+
+# ---------------------------------------------------------------------------------------------
+# What is measured on a lip-gap track (mm above the neutral face's gap, per frame)
+
+
+def phone_frames(start_s: float, end_s: float, fps: float, n_frames: int) -> np.ndarray:
+    """Frames whose time n / fps lies in [start, end); a phone shorter than a frame gets its nearest one."""
+    f = np.arange(math.ceil(start_s * fps - 1e-9), math.ceil(end_s * fps - 1e-9))
+    if len(f) == 0:
+        f = np.array([round(0.5 * (start_s + end_s) * fps)])
+    return f[(f >= 0) & (f < n_frames)]
+
+
+def closure_caught(gap_mm: np.ndarray, frames: np.ndarray, threshold_mm: float = CLOSED_MM,
+                   window: int = WINDOW_FRAMES) -> bool:
+    """Did the lips close (gap <= threshold) anywhere in the phone's frames +- window?"""
+    if len(frames) == 0:
+        return False
+    lo, hi = max(int(frames.min()) - window, 0), min(int(frames.max()) + window + 1, len(gap_mm))
+    return bool(lo < hi and np.min(gap_mm[lo:hi]) <= threshold_mm)
+
+
+def closed_runs(gap_mm: np.ndarray, threshold_mm: float = CLOSED_MM) -> list[tuple[int, int]]:
+    """Maximal runs [a, b) of frames with the lips closed."""
+    closed = np.concatenate([[False], gap_mm <= threshold_mm, [False]])
+    edges = np.flatnonzero(np.diff(closed.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def false_closures(gap_mm: np.ndarray, allowed: np.ndarray, fps: float, threshold_mm: float = CLOSED_MM) -> int:
+    """Closed runs of at least MIN_CLOSURE_S that touch no allowed frame (a bilabial's window,
+    a pause, the silence around the word)."""
+    min_frames = max(1, math.ceil(MIN_CLOSURE_S * fps - 1e-9))
+    return sum(1 for a, b in closed_runs(gap_mm, threshold_mm) if b - a >= min_frames and not allowed[a:b].any())
+
+
+def is_bilabial(phone: str) -> bool:
+    from ..animation.visemes import phone_viseme
+
+    return bool(phone) and phone_viseme(phone) == "PP"
+
+
+def is_vowel(phone: str) -> bool:
+    from ..animation.visemes import _clean, phone_viseme
+
+    return bool(phone) and phone_viseme(phone) in VOWEL_VISEMES and _clean(phone) not in GLIDES
+
+
+def word_measures(gap_mm: np.ndarray, ref_gap_mm: np.ndarray, phones, fps: float) -> dict:
+    """Closure, opening and tracking numbers of one word's gap track against its phones."""
+    from ..report.measures import track_correlation
+
+    n = len(ref_gap_mm)
+    gap = gap_mm[:n]
+    allowed = np.zeros(n, bool)
+    spoken = [(a, b, p) for a, b, p in phones if p]
+    if spoken:  # the silence before and after the word is rest, where closed lips are right
+        allowed[: phone_frames(0.0, spoken[0][0], fps, n).max(initial=-1) + 1] = True
+        allowed[phone_frames(spoken[-1][1], n / fps + 1.0, fps, n).min(initial=n):] = True
+    caught, medial, min_gap, bil_frames, vow_frames = [], [], [], [], []
+    for i, (a, b, p) in enumerate(phones):
+        f = phone_frames(a, b, fps, n)
+        if len(f) == 0:
+            continue
+        if not p:
+            allowed[f] = True
+        elif is_bilabial(p):
+            lo, hi = max(int(f.min()) - WINDOW_FRAMES, 0), min(int(f.max()) + WINDOW_FRAMES + 1, n)
+            caught.append(closure_caught(gap, f))
+            # After a spoken phone the lips must close from open; a word-initial one starts from rest.
+            medial.append(i > 0 and bool(phones[i - 1][2]))
+            min_gap.append(float(np.min(gap[lo:hi])))
+            allowed[lo:hi] = True
+            bil_frames.append(f)
+        elif is_vowel(p):
+            vow_frames.append(f)
+    return {"bilabials": caught, "medial": medial, "bilabial_min_gap": min_gap,
+            "bilabial_gap": gap[np.concatenate(bil_frames)] if bil_frames else np.zeros(0),
+            "vowel_gap": gap[np.concatenate(vow_frames)] if vow_frames else np.zeros(0),
+            "false_closures": false_closures(gap, allowed, fps), "speech_s": sum(b - a for a, b, _ in spoken),
+            "gap_r": track_correlation(gap, ref_gap_mm)}
+
+
+def rest_measures(frames: np.ndarray, template: np.ndarray, lip: np.ndarray, start: int) -> dict:
+    """The lips from frame `start` on: distance from the template and per-frame motion (mm)."""
+    f = frames[:, lip].astype(np.float64)
+    offset = np.linalg.norm(f[start:] - template[lip], axis=-1).max(axis=-1) * 1e3
+    motion = np.linalg.norm(np.diff(f[start - 1:], axis=0), axis=-1).max(axis=-1) * 1e3
+    return {"offset": offset, "motion": motion}
+
+
+def pooled(per_word: list[dict], rest: list[dict], rest_gap: list[np.ndarray]) -> dict:
+    """One method under one condition: the table's numbers, pooled over words."""
+    caught = [c for w in per_word for c in w["bilabials"]]
+    medial = [c for w in per_word for c, m in zip(w["bilabials"], w["medial"]) if m]
+    medial_gap = [g for w in per_word for g, m in zip(w["bilabial_min_gap"], w["medial"]) if m]
+    speech_s = sum(w["speech_s"] for w in per_word)
+    cat = lambda key: np.concatenate([w[key] for w in per_word]) if per_word else np.zeros(0)
+    out = {
+        "bilabials": len(caught),
+        "caught_pct": 100.0 * float(np.mean(caught)) if caught else None,
+        "medial_bilabials": len(medial),
+        "medial_caught_pct": 100.0 * float(np.mean(medial)) if medial else None,
+        "medial_min_gap_mm": float(np.median(medial_gap)) if medial else None,
+        "false_per_10s": 10.0 * sum(w["false_closures"] for w in per_word) / speech_s if speech_s else None,
+        "bilabial_min_gap_mm": float(np.median([m for w in per_word for m in w["bilabial_min_gap"]])) if caught else None,
+        "bilabial_gap_mm": float(np.median(cat("bilabial_gap"))) if caught else None,
+        "vowel_gap_mm": float(np.median(cat("vowel_gap"))) if len(cat("vowel_gap")) else None,
+        "gap_r": float(np.mean([w["gap_r"] for w in per_word])),
+    }
+    if rest:
+        offset = np.concatenate([r["offset"] for r in rest])
+        out.update({"rest_offset_p50_mm": float(np.median(offset)), "rest_offset_max_mm": float(offset.max()),
+                    "rest_motion_p95_mm": float(np.percentile(np.concatenate([r["motion"] for r in rest]), 95)),
+                    "rest_gap_p50_mm": float(np.median(np.concatenate(rest_gap)))})
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Running a policy
+
+
+def open_policy(source: str | Path, template: str | Path | None, threads: int):
+    """(runtime, template asset, kind) for an exported model folder or a training checkpoint."""
+    from ..datasets.realwords import SHIPPED_MODEL
+    from ..template import load_template
+
+    source = Path(source)
+    if source.is_dir():
+        from .package import OnnxRuntime
+
+        runtime, kind = OnnxRuntime(source, threads=threads), "onnx"
+        asset = load_template(template or source / runtime.manifest["template"]["file"])
+    elif source.is_file():
+        import torch
+
+        from .checkpoint import load_model
+        from .stream import TorchRuntime
+
+        torch.set_num_threads(threads)
+        runtime, kind = TorchRuntime(load_model(source)), "checkpoint"
+        folder = Path(template) if template else SHIPPED_MODEL
+        if not (folder / "template.glb").is_file():
+            raise RealVoiceError(f"{folder}: no template.glb; pass template= the template or model folder the "
+                                 f"checkpoint {source} was trained on")
+        asset = load_template(folder)
+    else:
+        raise RealVoiceError(f"{source}: neither an exported model folder nor a checkpoint file")
+    if asset.neutral.shape != runtime.template.shape or not np.allclose(asset.neutral, runtime.template, atol=1e-6):
+        raise RealVoiceError(f"{source}: its template is not the head in {asset.path}; pass template= the folder "
+                             "it was trained on")
+    return runtime, asset, kind
+
+
+def silence_dynamics(steps: list[dict], frames: np.ndarray, template: np.ndarray, lip: np.ndarray,
+                     cfg, start: int) -> dict:
+    """Why the face moves in silence: per tail frame n >= start, the model's own push G(a^n)
+    against the leak's pull lambda (x^n - template), on the lips (largest vertex, mm), plus the
+    part of the push that persists over the tail (its mean) and the part that changes."""
+    from . import actions as A
+
+    executed = [s["actions"][cfg.n_obs - 1:cfg.n_obs - 1 + cfg.n_act].reshape(cfg.n_act, cfg.n_vertices, 3) for s in steps]
+    d = A.unscale(np.concatenate(executed), cfg.eps, cfg.beta, strict=False)  # D^n moves x^n to x^{n+1}
+    n = min(len(d), len(frames) - 1)
+    d, x = d[start:n, lip].astype(np.float64), frames[start:n, lip].astype(np.float64)
+    lip_max = lambda v: np.linalg.norm(v, axis=-1).max(axis=-1) * 1e3
+    mean_push = d.mean(axis=0)
+    # Frame n is made by the step that started at c = n - 1 - (n - 1) % n_act; the first frame of
+    # each step is where a fresh diffusion sample takes over from the previous one.
+    n_idx = np.arange(start + 1, n + 1)
+    motion = lip_max(frames[start + 1:n + 1, lip].astype(np.float64) - frames[start:n, lip])
+    first = (n_idx - 1) % cfg.n_act == 0
+    return {"push": lip_max(d), "pull": lip_max(cfg.leak * (x - template[lip])),
+            "motion_step_start": motion[first], "motion_within_step": motion[~first],
+            "persistent_push_mm": float(lip_max(mean_push[None])[0]),
+            "changing_push": lip_max(d - mean_push), "hold_offset_mm": float(lip_max(mean_push[None] / cfg.leak)[0])}
+
+
+def scaled(noise, factor: float):
+    """A diffusion noise generator drawing `factor` times the given one (a sampler temperature)."""
+    return noise if factor == 1.0 else (lambda step, shape: np.float32(factor) * noise(step, shape))
+
+
+def real_voice_check(model: str | Path, *, words: str | Path | None = None, template: str | Path | None = None,
+                     steps: int | None = None, seed: int = 0, limit: int | None = None,
+                     only: list[str] | None = None, threads: int = 1,
+                     conditions: list[str] | None = None, baselines: bool = True, noise_scale: float = 1.0,
+                     figure: str | Path | None = None, progress: bool = False) -> dict:
+    """Run the real-voice check on one model; returns plain floats (JSON-ready).
+
+    model: an exported model folder (models/default layout: its ONNX graphs run on onnxruntime)
+        or a training checkpoint file (runs/x/last.pt: the PyTorch model, EMA weights). Both go
+        through the same reference streaming loop the browser runs.
+    words: folder of real recordings (default Debian's /usr/share/ktuberling/sounds/en).
+    template: the head's folder, only needed for a checkpoint not trained on the shipped head.
+    steps: DDIM steps (default the model's). seed: diffusion and condition noise (reproducible).
+    limit: the first N words only (a quick look; the full set is 72 words, 37 /p b m/).
+    only: these word ids only (file stems, e.g. ["pizzeria_pepperoni", "moon_hotel"]).
+    conditions: names from CONDITIONS (default all). baselines: also the loudness -> jawOpen
+        heuristic, the static template and the reference itself (the model alone when False).
+    noise_scale: multiplies the diffusion's starting noise. 1 is the contract's sampler (what the
+        browser runs); other values are an experiment on the sampler, not a shipped setting.
+    figure: write a PNG of the lip-gap tracks of FIGURE_WORDS under FIGURE_CONDITIONS (those
+        that are among the words and conditions run) against the reference and the heuristic.
+
+    Returns {"model", "kind" ('onnx' | 'checkpoint'), "steps", "seed", "noise_scale", "words",
+    "conditions", "closure_threshold_mm", "results": {method: {condition: numbers}},
+    "silence_dynamics"}. Methods: "model", and with baselines "heuristic", "static" and
+    "reference" (labels in METHODS; the reference is the clean recording's timing target, under
+    the one condition "clean", without rest numbers). Numbers per method and condition (mm: lip
+    gap above the neutral face's gap unless said otherwise; None where undefined, e.g. no
+    bilabial among the words):
+      bilabials, caught_pct (% of /p b m/ closed within +-2 frames); medial_bilabials,
+      medial_caught_pct (those after a spoken phone, where the lips must close from open; a
+      word-initial one is closed from rest by any face that has not opened yet); false_per_10s
+      (closures away from p b m and pauses, per 10 s of speech); bilabial_min_gap_mm (median over
+      p b m of the smallest gap in the window; medial_min_gap_mm: the same over the mid-word
+      ones); bilabial_gap_mm, vowel_gap_mm (median gap over
+      those frames); gap_r (mean per-word Pearson r of the gap with the reference's);
+      rest_offset_p50_mm, rest_offset_max_mm (the lips' largest vertex distance from the neutral
+      template, from 0.5 s into the 3 s tail); rest_motion_p95_mm (per-frame lip motion there);
+      rest_gap_p50_mm (the gap there).
+    silence_dynamics (the model in the 'silence' condition, when it is run; same tail frames):
+      push_p50_mm / push_p95_mm (the model's per-frame displacement G(a^n) on the lips), pull_p50_mm (the
+      leak's lambda (x^n - template)), persistent_push_mm (per word, the tail's mean push:
+      median over words), changing_push_p50_mm (the push minus that mean), hold_offset_mm (the
+      offset a constant push of that mean holds against the leak: mean / lambda, median),
+      motion_step_start_p50_mm / motion_within_step_p50_mm (per-frame lip motion on the first
+      frame of a policy step, where a fresh diffusion sample takes over, and on the other seven).
+    """
+    from ..datasets.realwords import DEFAULT_ROOT, RealWordsDataset
+    from ..report.measures import mouth_opening, mouth_vertices
+    from .baselines import JawHeuristic
+    from .stream import gaussian_noise, run_stream
+
+    names = list(CONDITIONS) if conditions is None else list(conditions)
+    unknown = [c for c in names if c not in CONDITIONS]
+    if unknown or not names:
+        raise RealVoiceError(f"unknown conditions {unknown}; choose from {', '.join(CONDITIONS)}")
+    runtime, asset, kind = open_policy(model, template, threads)
+    cfg = runtime.cfg
+    ds = RealWordsDataset(words or DEFAULT_ROOT, template_dir=asset.path)
+    if ds.sample_rate != cfg.sample_rate or ds.fps != cfg.fps:
+        raise RealVoiceError(f"{model}: runs at {cfg.sample_rate} Hz / {cfg.fps} fps; the real-word set is "
+                             f"{ds.sample_rate} Hz / {ds.fps} fps")
+    ids = all_ids = ds.ids("test")
+    if only is not None:
+        missing = [w for w in only if w not in ids]
+        if missing:
+            raise RealVoiceError(f"{ds.root}: no recordings named {missing}; the words are {', '.join(ids)}")
+        ids = list(only)
+    ids = ids[:limit] if limit else ids
+    if not ids:
+        raise RealVoiceError(f"{ds.root}: no words selected (only={only!r}, limit={limit!r})")
+    tmpl = asset.neutral.astype(np.float64)
+    pair = mouth_vertices(asset)
+    neutral_gap = float(tmpl[pair[0], 1] - tmpl[pair[1], 1])
+    gap_of = lambda v: (mouth_opening(np.asarray(v, np.float64), pair) - neutral_gap) * 1e3
+    jaw = asset.morph_deltas[asset.morph_names.index("jawOpen")]
+    heuristic = JawHeuristic(asset.neutral, jaw, cfg.sample_rate, cfg.fps)
+    heuristic.gain, heuristic.range_db = HEURISTIC_GAIN, HEURISTIC_RANGE_DB
+    methods = ["model"] + (["heuristic", "static"] if baselines else [])
+
+    acc = {m: {c: ([], [], []) for c in names} for m in methods}  # per word, rest, rest gap
+    ref_words, dyn, tracks = [], [], {}
+    # pocketsphinx's alignment of a word shifts by a frame or so with what the decoder aligned
+    # before it, so every word is aligned in the full set's order: a subset run then sees the
+    # same phones as the full run.
+    wanted = set(ids)
+    seqs = {}
+    for sid in all_ids[: max(all_ids.index(i) for i in ids) + 1]:
+        seq = ds[sid]
+        if sid in wanted:
+            seqs[sid] = seq
+    for wi, sid in enumerate(ids):
+        seq = seqs[sid]
+        ref_gap = gap_of(seq.vertices)
+        if baselines:
+            ref_words.append(word_measures(ref_gap, ref_gap, seq.phones, cfg.fps))
+        start = math.ceil((len(seq.audio) / cfg.sample_rate + SETTLE_S) * cfg.fps)
+        # Seeds from a word's and a condition's place in the full lists: a subset run (only=,
+        # conditions=) draws the same noise for them as the full run.
+        w = all_ids.index(sid)
+        for cname in names:
+            c = list(CONDITIONS).index(cname)
+            audio = condition_audio(seq.audio, cfg.sample_rate, CONDITIONS[cname], np.random.default_rng([seed, c, w]))
+            record = cname == "silence"
+            res = run_stream(runtime, audio, steps=steps, noise=scaled(gaussian_noise(seed * 1000 + w), noise_scale),
+                             record=record)
+            if not np.all(np.isfinite(res.frames)):
+                raise RealVoiceError(f"{model}: non-finite vertices on {sid} ({cname})")
+            preds = {"model": res.frames}
+            if baselines:
+                preds["heuristic"] = heuristic.predict(audio, len(res.frames))
+                preds["static"] = np.repeat(asset.neutral[None], len(res.frames), 0)
+            if figure and sid in FIGURE_WORDS and cname in FIGURE_CONDITIONS:
+                tracks[(sid, cname)] = {"reference": ref_gap, **{m: gap_of(f) for m, f in preds.items() if m != "static"}}
+            for m, frames in preds.items():
+                gap = gap_of(frames)
+                per, rest, rest_gap = acc[m][cname]
+                per.append(word_measures(gap, ref_gap, seq.phones, cfg.fps))
+                rest.append(rest_measures(frames, tmpl, asset.lip, start))
+                rest_gap.append(gap[start:])
+            if record:
+                dyn.append(silence_dynamics(res.steps, res.frames, tmpl, asset.lip, cfg, start))
+        if progress:
+            print(f"\r{wi + 1}/{len(ids)} words", end="", flush=True)
+    if progress:
+        print()
+    results = {m: {c: pooled(*acc[m][c]) for c in names} for m in methods}
+    if figure:
+        gap_figure(Path(figure), tracks, {sid: seqs[sid].phones for sid in seqs}, cfg.fps)
+    if baselines:
+        results["reference"] = {"clean": pooled(ref_words, [], [])}
+    out = {"model": str(model), "kind": kind, "steps": steps or cfg.inference_steps, "seed": seed,
+           "noise_scale": noise_scale, "words": len(ids),
+           "conditions": names, "closure_threshold_mm": CLOSED_MM, "results": results}
+    if dyn:
+        cat = lambda k: np.concatenate([d[k] for d in dyn])
+        out["silence_dynamics"] = {
+            "push_p50_mm": float(np.median(cat("push"))), "push_p95_mm": float(np.percentile(cat("push"), 95)),
+            "pull_p50_mm": float(np.median(cat("pull"))),
+            "persistent_push_mm": float(np.median([d["persistent_push_mm"] for d in dyn])),
+            "changing_push_p50_mm": float(np.median(cat("changing_push"))),
+            "motion_step_start_p50_mm": float(np.median(cat("motion_step_start"))),
+            "motion_within_step_p50_mm": float(np.median(cat("motion_within_step"))),
+            "hold_offset_mm": float(np.median([d["hold_offset_mm"] for d in dyn]))}
+    return out
+
+
+def gap_figure(path: Path, tracks: dict, phones: dict, fps: float) -> None:
+    """Lip gap over time, one panel per (word, condition): the reference, the model and the
+    heuristic, with the p b m phones shaded and the closure threshold drawn."""
+    if not tracks:
+        raise RealVoiceError(f"{path}: nothing to draw; the figure needs one of {FIGURE_WORDS} and one of "
+                             f"{FIGURE_CONDITIONS} among the words and conditions run")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    words = [w for w in FIGURE_WORDS if any(k[0] == w for k in tracks)]
+    conds = [c for c in FIGURE_CONDITIONS if any(k[1] == c for k in tracks)]
+    fig, axes = plt.subplots(len(words), len(conds), figsize=(5.2 * len(conds), 2.3 * len(words)),
+                             squeeze=False, sharey=True)
+    style = {"reference": ("reference (rules on the real timings)", "black", "-"),
+             "model": ("3DFacePolicy", "tab:blue", "-"), "heuristic": ("loudness → jawOpen", "0.5", "--")}
+    for i, w in enumerate(words):
+        for j, c in enumerate(conds):
+            ax = axes[i][j]
+            t = tracks.get((w, c))
+            if t is None:
+                ax.axis("off")
+                continue
+            end = len(t["reference"]) / fps + 1.0  # the word and the first second of its tail
+            for a, b, p in phones[w]:
+                if is_bilabial(p):
+                    ax.axvspan(a, b, color="tab:red", alpha=0.15, lw=0)
+            for m, (label, colour, ls) in style.items():
+                if m in t:
+                    g = t[m][: int(end * fps)]
+                    ax.plot(np.arange(len(g)) / fps, g, color=colour, ls=ls, lw=1.3, label=label)
+            ax.axhline(CLOSED_MM, color="tab:red", lw=0.8, ls=":")
+            ax.set_xlim(0, end)
+            ax.set_title(f"{w.split('_')[-1]}, {c}", fontsize=9)
+            if j == 0:
+                ax.set_ylabel("lip gap (mm)")
+            if i == len(words) - 1:
+                ax.set_xlabel("time (s)")
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + f".tmp{os.getpid()}.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI: facepolicy realvoice
+
+
+def fmt(value, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def markdown(result: dict) -> str:
+    header = ("| method | condition | p b m caught: all / mid-word | mid-word min gap (mm) | false closures / 10 s "
+              "| vowel gap (mm) | gap r | rest offset p50 / max (mm) | rest motion p95 (mm) |")
+    lines = [header, "|---" * 9 + "|"]
+    for m, by_cond in result["results"].items():
+        for c, r in by_cond.items():
+            rest = f"{fmt(r.get('rest_offset_p50_mm'), '.2f')} / {fmt(r.get('rest_offset_max_mm'), '.2f')}"
+            lines.append(f"| {METHODS[m]} | {c} | {fmt(r['caught_pct'], '.0f')} % / {fmt(r['medial_caught_pct'], '.0f')} % "
+                         f"| {fmt(r['medial_min_gap_mm'], '.2f')} | {fmt(r['false_per_10s'], '.1f')} "
+                         f"| {fmt(r['vowel_gap_mm'], '.2f')} | {fmt(r['gap_r'], '.2f')} "
+                         f"| {rest} | {fmt(r.get('rest_motion_p95_mm'), '.2f')} |")
+    return "\n".join(lines)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", help="exported model folder (ONNX graphs on onnxruntime)")
+    src.add_argument("--checkpoint", help="training checkpoint (PyTorch model, EMA weights)")
+    p.add_argument("--words", default=None, help="folder of real recorded words (default: ktuberling-data's English words)")
+    p.add_argument("--template", default=None, help="template folder, for a checkpoint trained on another head")
+    p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
+                   help=f"subset of the conditions (default all: {'; '.join(CONDITIONS)})")
+    p.add_argument("--limit", type=int, default=None, help="only the first N words")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="scale of the diffusion's starting noise (1 = the shipped sampler; other values are an experiment)")
+    p.add_argument("--json", default=None, help="write all numbers to this JSON file")
+    p.add_argument("--figure", default=None, help="write a PNG of the lip-gap tracks of a few words")
+
+
+def run(args) -> int:
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see policy/evaluate.py: busy cores
+    from ..datasets.base import DatasetError
+    from .checkpoint import CheckpointError
+    from .package import ManifestError
+
+    if args.checkpoint and not Path(args.checkpoint).is_file():
+        raise SystemExit(f"realvoice: {args.checkpoint}: no such checkpoint file")
+    if args.model and not Path(args.model).is_dir():
+        raise SystemExit(f"realvoice: {args.model}: no such model folder")
+    try:
+        result = real_voice_check(args.model or args.checkpoint, words=args.words, template=args.template,
+                                  steps=args.steps, seed=args.seed, limit=args.limit, threads=args.threads,
+                                  conditions=args.conditions, baselines=not args.no_baselines,
+                                  noise_scale=args.noise_scale, figure=args.figure, progress=True)
+    except (RealVoiceError, DatasetError, CheckpointError, ManifestError) as exc:
+        raise SystemExit(f"realvoice: {exc}") from exc
+    print(f"\n{result['words']} real words, K = {result['steps']}, closed = gap within {CLOSED_MM:g} mm of the "
+          f"neutral face's\n")
+    print(markdown(result))
+    if "silence_dynamics" in result:
+        print("\nthe model in silence (lips, mm per frame):", json.dumps({k: round(v, 3) for k, v in result["silence_dynamics"].items()}))
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=1) + "\n")
+        os.replace(tmp, path)
+    return 0
