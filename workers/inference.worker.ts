@@ -197,6 +197,7 @@ async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
   const run = async () => {
     const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k]);
     loop.ddimSteps = g.ddimSteps;
+    loop.noiseScale = g.noiseScale;
     const audio = new AudioStream();
     audio.append(g.audio);
     let maxError = 0;

@@ -48,6 +48,8 @@ export interface GoldenStream {
   frames: Float32Array;
   nFrames: number;
   ddimSteps: number;
+  /** Standard deviation the run's starting noise was scaled to. */
+  noiseScale: number;
   /** Largest allowed vertex error, in the template's units. */
   tolerance: number;
 }

@@ -4,7 +4,9 @@ import { fetchBinary, verifySha256, type LoadedModel } from './loader';
 
 interface GoldenIndex {
   tensors: Record<string, { file: string; dtype: string; shape: number[] }>;
-  stream: { audio: string; n_frames: number; ddim_steps: number; frames: string; steps: { noise: string }[] };
+  stream: {
+    audio: string; n_frames: number; ddim_steps: number; noise_scale?: number; frames: string; steps: { noise: string }[];
+  };
   tolerance: { stream_frames_m: number };
 }
 
@@ -34,6 +36,8 @@ export async function loadGoldenStream(model: LoadedModel): Promise<GoldenStream
     frames: await tensor(s.frames),
     nFrames: s.n_frames,
     ddimSteps: s.ddim_steps,
+    // Golden runs made before the manifest carried a noise scale used the unscaled prior.
+    noiseScale: s.noise_scale ?? 1,
     tolerance: index.tolerance.stream_frames_m,
   };
 }

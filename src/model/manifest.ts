@@ -45,6 +45,8 @@ export interface Manifest {
     /** alpha-bar after the last DDIM step (1: the clean sample). */
     final_alphas_cumprod: number;
     default_steps: number;
+    /** Standard deviation of DDIM's starting sample (a sampling temperature); absent = 1. */
+    initial_noise_scale?: number;
     timesteps: Record<string, number[]>;
   };
   graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec };
@@ -153,6 +155,10 @@ function validateScheduler(s: Manifest['scheduler'] | undefined, fail: (m: strin
     }
   }
   if (!(String(s.default_steps) in table)) fail(`scheduler.default_steps ${s.default_steps} is not among the listed step counts`);
+  const scale = s.initial_noise_scale;
+  if (scale !== undefined && !(typeof scale === 'number' && scale > 0 && scale <= 1)) {
+    fail(`scheduler.initial_noise_scale must be a number in (0, 1], got ${JSON.stringify(scale)}`);
+  }
 }
 
 function validateGraphs(m: Manifest, fail: (msg: string) => void): void {

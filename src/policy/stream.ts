@@ -60,6 +60,8 @@ export class PolicyStream {
   stepIndex = 0;
   clampedActions = 0;
   ddimSteps: number;
+  /** Standard deviation of the starting sample of each step's DDIM run. */
+  noiseScale: number;
 
   constructor(
     manifest: Manifest,
@@ -84,6 +86,7 @@ export class PolicyStream {
     this.finalAlphaCumprod = manifest.scheduler.final_alphas_cumprod;
     this.timestepTable = manifest.scheduler.timesteps;
     this.ddimSteps = manifest.scheduler.default_steps;
+    this.noiseScale = manifest.scheduler.initial_noise_scale ?? 1;
     this.action = manifest.actions;
     this.maxNorm = maxScaledNorm(manifest.actions.beta);
     this.history = new Float32Array(this.nObs * this.frameSize);
@@ -121,6 +124,7 @@ export class PolicyStream {
     const observation = await this.graphs.observe(this.history, features);
     const noise = this.noise(this.stepIndex, this.horizon * this.frameSize);
     let sample: Float32Array = new Float32Array(noise);
+    if (this.noiseScale !== 1) for (let i = 0; i < sample.length; i++) sample[i] *= this.noiseScale;
     for (let i = 0; i < timesteps.length; i++) {
       const tPrev = i + 1 < timesteps.length ? timesteps[i + 1] : -1;
       const epsHat = await this.graphs.predictNoise(sample, timesteps[i], observation);

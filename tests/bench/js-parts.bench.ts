@@ -4,7 +4,7 @@ import { ddimStep } from '../../src/policy/ddim';
 import { gaussianNoise } from '../../src/policy/stream';
 import { f, manifest, stats, table, writeSection } from './lib';
 
-// The JavaScript part of a policy step ("inverse + acc." in the policy-step table) piece by
+// The JavaScript part of a policy step (the "rest" column of the policy-step table) piece by
 // piece, in this Node process: the same V8 as Chromium's worker, no browser around it.
 
 test('JavaScript parts of a policy step', () => {

@@ -16,6 +16,7 @@ test.use({
 });
 
 const MIC_SECONDS = 40;
+const HIDDEN_SECONDS = 12;
 const FILE = resolve(BENCH_FIXTURES, 'speech_x5_48k.wav');
 
 interface MainThread {
@@ -79,6 +80,12 @@ test('microphone latency and main thread', async ({ page }) => {
   const main = await mainThread(page, t0, shown0, rafs0, m0);
   const h = await hook(page);
   const b = await bench(page);
+  // The same, with the face's canvas hidden: it is still rendered every frame, but not presented,
+  // which separates the app's own main-thread work from the browser putting the canvas on screen.
+  await page.evaluate(() => { (document.getElementById('face') as HTMLElement).style.visibility = 'hidden'; });
+  const hidden0 = { m: await metrics(page), t: await page.evaluate(() => performance.now()), shown: (await hook(page)).framesShown, rafs: (await bench(page)).rafs };
+  await page.waitForTimeout(HIDDEN_SECONDS * 1000);
+  const hidden = await mainThread(page, hidden0.t, hidden0.shown, hidden0.rafs, hidden0.m);
   await page.locator('#mic').click();
   if (h.error) throw new Error(`the microphone session failed: ${JSON.stringify(h.error)}`);
 
@@ -108,12 +115,12 @@ test('microphone latency and main thread', async ({ page }) => {
     table(['onsets measured', 'skipped (mouth open at the onset)', 'missed (no opening within 2 s)', 'latency p50 ms', 'p95 ms', 'min ms', 'max ms', 'the app\'s own display delay (s)'],
       [[latencies.length, ambiguous, missed, f(lat.p50, 0), f(lat.p95, 0), f(lat.min, 0), f(lat.max, 0), f(h.micLatency, 3)]]),
     '',
-    table(MAIN_HEAD, [mainRow('microphone streaming', main)]),
+    table(MAIN_HEAD, [mainRow('microphone streaming', main), mainRow('the same, face canvas hidden (rendered, not presented)', hidden)]),
     '',
     budget('microphone latency ≤ 400 ms', `p50 ${f(lat.p50, 0)} ms, p95 ${f(lat.p95, 0)} ms${missed ? `, ${missed} onset(s) without a mouth opening` : ''}`, lat.n > 0 && lat.p95 <= 400 && missed === 0),
     ...mainBudget(main),
   ].join('\n');
-  writeSection('4-mic-latency', 'Microphone latency, main thread while streaming the microphone', text, { latencies, missed, ambiguous, threshold, firstOnset, micDelay: h.micLatency, backend: h.backend, mainThread: main, onsets: b.onsets.length });
+  writeSection('4-mic-latency', 'Microphone latency, main thread while streaming the microphone', text, { latencies, missed, ambiguous, threshold, firstOnset, micDelay: h.micLatency, backend: h.backend, mainThread: main, mainThreadCanvasHidden: hidden, onsets: b.onsets.length });
 });
 
 test('file playback A/V sync and main thread', async ({ page }) => {

@@ -7,6 +7,7 @@ import {
   BENCH_FIXTURES, budget, f, instrument, manifest, nativeBenchmark, readSections, ROOT, stats, stepSeconds, STEP_COUNTS,
   table, writeSection, type NativeResult, type Stats,
 } from './lib';
+import { BENCH_DIST } from './playwright.bench.config';
 import { stepTable, timeSteps, type WebRun } from './steps';
 
 // Policy-step speed in headless Chromium: whole steps and their parts, as the inference worker
@@ -16,6 +17,7 @@ import { stepTable, timeSteps, type WebRun } from './steps';
 test.use({ launchOptions: { executablePath: '/usr/bin/chromium', args: chromiumArgs } });
 
 const THREADS = [1, 2];
+
 test('policy step on WASM, 1 and 2 threads', async ({ page }) => {
   await instrument(page);
   const runs: WebRun[] = [];
@@ -38,8 +40,9 @@ const isolated = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Em
 
 /** The onnxruntime-web build the app's inference worker imports, as the preview server serves it. */
 function ortChunk(): string {
-  const name = readdirSync(resolve(ROOT, 'dist/assets')).find((n) => /^ort\.wasm\.bundle\.min-.*\.js$/.test(n));
-  if (!name) throw new Error('dist/assets has no ort.wasm.bundle chunk: the app build did not run or changed its onnxruntime-web import');
+  const assets = resolve(ROOT, BENCH_DIST, 'assets');
+  const name = readdirSync(assets).find((n) => /^ort\.wasm\.bundle\.min-.*\.js$/.test(n));
+  if (!name) throw new Error(`${assets} has no ort.wasm.bundle chunk: the app build did not run or changed its onnxruntime-web import`);
   return `/assets/${name}`;
 }
 

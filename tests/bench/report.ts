@@ -13,7 +13,9 @@ export function machine(): Record<string, unknown> {
   const manifestBytes = readFileSync(resolve(MODEL_DIR, 'manifest.json'));
   return {
     cpu: cpus()[0]?.model, cores: cpus().length, memoryGiB: +(totalmem() / 2 ** 30).toFixed(1), freeMemoryGiB: +(freemem() / 2 ** 30).toFixed(1),
-    os: `${osRelease ?? 'Linux'} (kernel ${release()})`, loadAverage: loadavg().map((x) => +x.toFixed(2)),
+    os: `${osRelease ?? 'Linux'} (kernel ${release()})`,
+    // 1, 5 and 15 minute load averages: above the core count, other work shared the machine.
+    loadAverageAtStart: process.env.BENCH_LOAD_START, loadAverage: loadavg().map((x) => +x.toFixed(2)),
     node: process.version, chromium,
     onnxruntimeWeb: JSON.parse(readFileSync(resolve(ROOT, 'node_modules/onnxruntime-web/package.json'), 'utf8')).version,
     model: { name: manifest.name, dir: MODEL_DIR, manifestSha256: createHash('sha256').update(manifestBytes).digest('hex'), files: manifest.files },
@@ -33,7 +35,7 @@ export default function report(): void {
   const md = [
     `# FacePolicy benchmark, ${now.toISOString()}`,
     '',
-    `${m.cpu}, ${m.cores} cores, ${m.memoryGiB} GiB, ${m.os}; ${m.chromium}; onnxruntime-web ${m.onnxruntimeWeb}; model ${manifest.name} (manifest sha256 ${(m.model as { manifestSha256: string }).manifestSha256.slice(0, 12)}…); load average at the end ${(m.loadAverage as number[]).join(' ')}`,
+    `${m.cpu}, ${m.cores} cores, ${m.memoryGiB} GiB, ${m.os}; ${m.chromium}; onnxruntime-web ${m.onnxruntimeWeb}; model ${manifest.name} (manifest sha256 ${(m.model as { manifestSha256: string }).manifestSha256.slice(0, 12)}…); load average (1/5/15 min) at the start ${m.loadAverageAtStart ?? '?'}, at the end ${(m.loadAverage as number[]).join(' ')}`,
     '',
     ...sections.flatMap((s) => [`## ${s.title}`, '', s.text, '']),
   ].join('\n');

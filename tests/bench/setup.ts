@@ -1,4 +1,5 @@
 import { execFileSync } from 'node:child_process';
+import { loadavg } from 'node:os';
 import { resolve } from 'node:path';
 import fixtures from '../e2e/global-setup';
 import { readPcm16 } from '../e2e/helpers';
@@ -12,6 +13,7 @@ export default function setup(): void {
   fixtures();
   // Sections written from now on belong to this run (another run's sections may sit beside them).
   process.env.BENCH_RUN_START = String(Date.now());
+  process.env.BENCH_LOAD_START = loadavg().map((x) => x.toFixed(2)).join(' ');
   execFileSync(resolve(ROOT, '.venv/bin/python'), ['-m', 'facepolicy.policy.benchmark', 'unused', '--write-matmul', resolve(BENCH_FIXTURES, 'matmul')], { cwd: ROOT, stdio: 'inherit' });
   // 2 s of silence, then the first 1.2 s of the espeak-ng sentence: each loop of the fake device
   // gives one sharp speech onset after silence.

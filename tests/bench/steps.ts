@@ -37,7 +37,7 @@ export async function timeSteps(page: Page, k: number, file: string): Promise<Om
 export function stepTable(runs: WebRun[]): string {
   const def = manifest.scheduler.default_steps;
   return table(
-    ['backend', 'threads', 'K', 'steps', 'step p50 ms', 'step p95 ms', 'audio enc. p50', 'perception p50', `denoiser ×K p50 (per call)`, 'inverse + acc. p50', 'RTF at p50', 'RTF at p95'],
+    ['backend', 'threads', 'K', 'steps', 'step p50 ms', 'step p95 ms', 'audio enc. p50', 'perception p50', `denoiser ×K p50 (per call)`, 'rest: noise, DDIM, inverse + acc. p50', 'RTF at p50', 'RTF at p95'],
     runs.map((r) => [
       r.backend, r.threads, r.k === def ? `${r.k} (default)` : r.k, r.step.n, f(r.step.p50), f(r.step.p95), f(r.parts.audioEncoder.p50), f(r.parts.perception.p50),
       `${f(r.parts.denoiser.p50)} (${f(r.parts.denoiserCall.p50)})`, f(r.parts.other.p50), f(r.rtfP50, 2), f(r.rtfP95, 2),

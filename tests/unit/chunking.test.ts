@@ -69,3 +69,22 @@ print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'nee
     expect(s.window(s.received - 10, 20).subarray(0, 10).every((x) => x === 0.5)).toBe(true);
   });
 });
+
+describe('the starting noise of each DDIM run', () => {
+  // With a denoiser that predicts no noise, DDIM returns its starting sample rescaled, so the
+  // frames show exactly which noise went in.
+  const z = (k: number, n: number) => Float32Array.from({ length: n }, (_, i) => 1e-3 * Math.sin(1 + i * 0.37 + k));
+  const window = new Float32Array(manifest.windows.audio_window);
+
+  it('is scaled by the manifest\'s initial_noise_scale', async () => {
+    const scale = manifest.scheduler.initial_noise_scale ?? 1;
+    const fromManifest = new PolicyStream(manifest, new Float32Array(V3), zeroGraphs, z);
+    expect(fromManifest.noiseScale).toBe(scale);
+    const byHand = new PolicyStream(manifest, new Float32Array(V3), zeroGraphs, (k, n) => z(k, n).map((v) => v * scale));
+    byHand.noiseScale = 1;
+    const a = await fromManifest.step(window);
+    const b = await byHand.step(window);
+    expect(Math.max(...a.map((v) => Math.abs(v)))).toBeGreaterThan(0);
+    expect(a).toEqual(b);
+  });
+});

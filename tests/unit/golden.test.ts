@@ -52,6 +52,7 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
     const noises = s.steps.map((st) => golden.f32(st.noise as string));
     const loop = new PolicyStream(manifest, template, graphs, (k) => noises[k]);
     loop.ddimSteps = s.ddim_steps;
+    loop.noiseScale = s.noise_scale ?? 1;
     const input = new AudioStream();
     input.append(audio);
     const nFrames = loop.framesForSamples(audio.length);

@@ -9,7 +9,7 @@ export interface GoldenIndex {
   tensors: Record<string, GoldenTensor>;
   cases: Record<string, { inputs: Record<string, string>; outputs: Record<string, string> }>;
   stream: {
-    audio: string; n_frames: number; ddim_steps: number; frames: string; clamped_actions: number;
+    audio: string; n_frames: number; ddim_steps: number; noise_scale?: number; frames: string; clamped_actions: number;
     steps: ({ c: number; audio_window_start: number } & Record<string, string | number>)[];
   };
   tolerance: { graphs: number; stream_frames_m: number };

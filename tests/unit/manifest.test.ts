@@ -54,6 +54,7 @@ describe('manifest validation', () => {
     ['a lip index beyond the mesh', (m: Manifest) => { m.regions.lip.push(m.vertex_count); }, /regions.lip must be a non-empty list of vertex indices below vertex_count/],
     ['a file without a hash', (m: Manifest) => { delete m.files[m.graphs.denoiser.file]; }, /files has no sha256 for denoiser.onnx/],
     ['a stochastic scheduler', (m: Manifest) => { m.scheduler.eta = 1; }, /deterministic DDIM/],
+    ['a starting-noise scale above 1', (m: Manifest) => { m.scheduler.initial_noise_scale = 1.5; }, /scheduler.initial_noise_scale must be a number in \(0, 1\], got 1.5/],
   ])('refuses %s', (_name, mutate, message) => {
     const e = problem(mutate);
     expect(e.code).toBe('manifest-invalid');

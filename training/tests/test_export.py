@@ -94,7 +94,7 @@ def test_golden_stream_replays_exactly_and_matches_pytorch(exported):
     audio = tensor(stream["audio"])
     expected = tensor(stream["frames"])
     for runtime, tol in ((OnnxRuntime(folder, threads=1), 1e-6), (TorchRuntime(model), 1e-5)):
-        result = run_stream(runtime, audio, noise=lambda i, shape: noises[i])
+        result = run_stream(runtime, audio, noise=lambda i, shape: noises[i], noise_scale=stream["noise_scale"])
         assert result.frames.shape == expected.shape == (stream["n_frames"], model.cfg.n_vertices, 3)
         np.testing.assert_allclose(result.frames, expected, atol=tol)
     # The frames moved: the golden run exercises the inverse and the accumulation.

@@ -15,7 +15,7 @@ from facepolicy.cli import main  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, inference_steps=2)
-TINY = Path("/work/main/data/corpus-tiny")
+TINY = Path(__file__).resolve().parents[2] / "data" / "corpus-tiny"
 
 
 @pytest.fixture(scope="module")

@@ -67,6 +67,28 @@ def test_executes_rows_n_obs_minus_1_to_n_obs_minus_1_plus_n_act_and_closes_the_
     np.testing.assert_allclose(rt.histories[1], res.frames[1:9], atol=1e-7)
 
 
+class ZeroNoiseRuntime(ScriptedRuntime):
+    """Predicts no noise at all, so DDIM's result is its starting sample rescaled: what comes out
+    shows exactly what went in."""
+
+    def predict_noise(self, noisy, t, obs):
+        return np.zeros_like(noisy)
+
+
+def test_noise_scale_sets_the_starting_sample_and_defaults_to_the_config():
+    audio = np.zeros(CFG.sample_rate // 2, np.float32)
+    z = lambda i, shape: 1e-3 * np.random.default_rng(i).standard_normal(shape, dtype=np.float32)  # noqa: E731
+    half_z = lambda i, shape: 0.5 * z(i, shape)  # noqa: E731
+    scaled = run_stream(ZeroNoiseRuntime(None), audio, noise=z, noise_scale=0.5).frames
+    by_hand = run_stream(ZeroNoiseRuntime(None), audio, noise=half_z, noise_scale=1.0).frames
+    np.testing.assert_array_equal(scaled, by_hand)
+    assert np.abs(scaled[1:]).max() > 0
+    half_cfg = ModelConfig(n_vertices=V, train_timesteps=50, inference_steps=5, noise_scale=0.5)
+    np.testing.assert_array_equal(run_stream(ZeroNoiseRuntime(None, half_cfg), audio, noise=z).frames, scaled)
+    with pytest.raises(ValueError, match="noise_scale must be in"):
+        ModelConfig(noise_scale=0.0)
+
+
 def test_audio_window_follows_the_convention():
     rt = ScriptedRuntime(row_marked_actions)
     audio = (np.arange(20000) + 1).astype(np.float32)  # sample i holds i + 1; zeros mean "outside"

@@ -5,12 +5,12 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default=None, help="output folder (default: /work/main/data/corpus-<size>)")
+    parser.add_argument("--out", default=None, help="output folder (default: data/corpus-<size>)")
     parser.add_argument("--size", choices=["tiny", "default"], default="default",
                         help="tiny: seconds, for tests; default: the training corpus (about 3 h of speech, 51 voices)")
     parser.add_argument("--seed", type=int, default=0, help="seed for texts, styles, splits (default 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--template", default="/work/main/build/template", help="template folder from `facepolicy template`")
+    parser.add_argument("--template", default="build/template", help="template folder from `facepolicy template`")
     parser.add_argument("--engines", default=None, help="comma-separated subset of espeak,mbrola,flite,festival")
     parser.add_argument("--force", action="store_true", help="replace an existing corpus folder (swapped in when the new one is complete)")
 
@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .generate import generate
 
-    out = Path(args.out or f"/work/main/data/corpus-{args.size}")
+    out = Path(args.out or f"data/corpus-{args.size}")
     engines = set(args.engines.split(",")) if args.engines else None
     try:
         m = generate(out, args.size, seed=args.seed, workers=args.workers, template_dir=args.template, engines=engines,

@@ -1,7 +1,7 @@
 """Figures for docs/data.md, drawn from a generated corpus: a few frames of one utterance and
 its jawOpen / mouthClose tracks against its phones.
 
-    python -m facepolicy.corpus.figures --corpus /work/main/data/corpus-default --out docs/images
+    python -m facepolicy.corpus.figures --corpus data/corpus-default --out docs/images
 """
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--corpus", default="/work/main/data/corpus-default")
+    p.add_argument("--corpus", default="data/corpus-default")
     p.add_argument("--out", default="docs/images")
     p.add_argument("--id", default=None, help="sequence id (default: a short utterance with /p b m/)")
     args = p.parse_args(argv)

@@ -142,7 +142,7 @@ def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, templa
     out = Path(out)
     if out.exists() and not replace:
         raise FileExistsError(f"{out} already exists; remove it or pass --force")
-    template_dir = Path(template_dir) if template_dir else Path("/work/main/build/template")
+    template_dir = Path(template_dir) if template_dir else Path("build/template")
     template = load_template(template_dir)  # fails early, with the command to create it
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():

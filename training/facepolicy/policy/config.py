@@ -50,6 +50,9 @@ class ModelConfig:
     # diffusion
     train_timesteps: int = 100
     inference_steps: int = 4
+    # Standard deviation of DDIM's starting sample (a sampling temperature; 1 = the trained prior).
+    # Below 1 the face is steadier: less diffusion jitter in silence, at the cost of variety.
+    noise_scale: float = 1.0
     # Ablations (facepolicy.report); the defaults are the paper's model (see `exportable`).
     # "action": denoise actions and accumulate them; "vertex": denoise the horizon's vertex
     # offsets from the template, (x - template) * eps, directly (the paper's "w/o action").
@@ -75,6 +78,8 @@ class ModelConfig:
             raise ValueError(f"leak must be in [0, 1), got {self.leak}")
         if self.beta <= 0 or self.eps <= 0:
             raise ValueError("eps and beta must be positive")
+        if not (0.0 < self.noise_scale <= 1.0):
+            raise ValueError(f"noise_scale must be in (0, 1], got {self.noise_scale}")
         if self.audio_encoder not in ("scratch", "hubert", "whisper"):
             raise ValueError(f"audio_encoder must be 'scratch', 'hubert' or 'whisper', got {self.audio_encoder!r}")
         if self.audio_encoder == "whisper" and self.sample_rate != 16000:

@@ -122,7 +122,7 @@ def run(args) -> int:
 
         runtime = TorchRuntime(load_model(args.checkpoint))
         name = f"3DFacePolicy ({args.checkpoint})"
-        template_dir = args.template or "/work/main/build/template"
+        template_dir = args.template or "build/template"
     if runtime.template.shape != np.asarray(ds.template).shape or not np.allclose(runtime.template, ds.template, atol=1e-6):
         raise SystemExit(f"{args.data}: the dataset's template is not the model's template; metrics would be meaningless")
     steps = args.steps or runtime.cfg.inference_steps

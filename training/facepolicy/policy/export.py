@@ -27,9 +27,11 @@ MAX_DDIM_STEPS_LISTED = 20
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", nargs="?", help="training checkpoint (.pt); omit with --init")
     p.add_argument("--init", action="store_true", help="export a freshly initialised (untrained) model")
-    p.add_argument("--template", default="/work/main/build/template", help="template folder (template.glb, regions.json)")
+    p.add_argument("--template", default="build/template", help="template folder (template.glb, regions.json)")
     p.add_argument("--out", required=True, help="model folder to write, e.g. models/default")
     p.add_argument("--steps", type=int, default=None, help="default DDIM step count written to the manifest")
+    p.add_argument("--noise-scale", type=float, default=None,
+                   help="standard deviation of DDIM's starting sample written to the manifest (default 1)")
     p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--training-info", default=None, help="JSON file with training details to embed in the manifest")
@@ -62,10 +64,12 @@ def run(args) -> int:
         trained = True
     else:
         raise SystemExit("export: give a checkpoint, or --init for an untrained model")
-    if args.steps is not None:
-        from dataclasses import replace
+    from dataclasses import replace
 
+    if args.steps is not None:
         model.cfg = replace(model.cfg, inference_steps=args.steps)
+    if args.noise_scale is not None:
+        model.cfg = replace(model.cfg, noise_scale=args.noise_scale)
     golden_audio = None
     if args.golden_audio:
         from .audio_io import read_audio
@@ -252,7 +256,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
             "frames": g.add(f"stream/step{i}/frames", s["frames"]),
         })
     stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
-              "ddim_steps": cfg.inference_steps, "steps": steps, "frames": g.add("stream/frames", result.frames),
+              "ddim_steps": cfg.inference_steps, "noise_scale": cfg.noise_scale, "steps": steps, "frames": g.add("stream/frames", result.frames),
               "clamped_actions": result.clamped_actions}
     g.finish({"cases": cases, "stream": stream,
               "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
@@ -299,6 +303,7 @@ def build_manifest(model, template, folder: Path, trained: bool, golden: dict, t
             "final_alphas_cumprod": 1.0,
             "timestep_spacing": "trailing: t_i = floor(T - i*T/K + 0.5) - 1, i = 0..K-1",
             "default_steps": cfg.inference_steps,
+            "initial_noise_scale": cfg.noise_scale,
             "timesteps": {str(k): ddim_timesteps(cfg.train_timesteps, k) for k in range(1, MAX_DDIM_STEPS_LISTED + 1)},
         },
         "graphs": graph_specs(cfg),

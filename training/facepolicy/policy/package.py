@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +61,10 @@ class OnnxRuntime:
 
         folder = Path(folder)
         manifest = read_manifest(folder)
-        cfg = ModelConfig.from_dict(manifest["config"])
+        # The sampling settings the browser reads (scheduler) win over the training config's copy.
+        sched = manifest["scheduler"]
+        cfg = replace(ModelConfig.from_dict(manifest["config"]), inference_steps=sched["default_steps"],
+                      noise_scale=sched.get("initial_noise_scale", 1.0))
         template = load_template(folder / manifest["template"]["file"]).neutral
         if template.shape != (cfg.n_vertices, 3):
             raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {cfg.n_vertices}")

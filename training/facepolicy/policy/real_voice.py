@@ -326,15 +326,10 @@ def silence_dynamics(steps: list[dict], frames: np.ndarray, template: np.ndarray
             "changing_push": lip_max(d - mean_push), "hold_offset_mm": float(lip_max(mean_push[None] / cfg.leak)[0])}
 
 
-def scaled(noise, factor: float):
-    """A diffusion noise generator drawing `factor` times the given one (a sampler temperature)."""
-    return noise if factor == 1.0 else (lambda step, shape: np.float32(factor) * noise(step, shape))
-
-
 def real_voice_check(model: str | Path, *, words: str | Path | None = None, template: str | Path | None = None,
                      steps: int | None = None, seed: int = 0, limit: int | None = None,
                      only: list[str] | None = None, threads: int = 1,
-                     conditions: list[str] | None = None, baselines: bool = True, noise_scale: float = 1.0,
+                     conditions: list[str] | None = None, baselines: bool = True, noise_scale: float | None = None,
                      figure: str | Path | None = None, progress: bool = False) -> dict:
     """Run the real-voice check on one model; returns plain floats (JSON-ready).
 
@@ -348,8 +343,8 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     only: these word ids only (file stems, e.g. ["pizzeria_pepperoni", "moon_hotel"]).
     conditions: names from CONDITIONS (default all). baselines: also the loudness -> jawOpen
         heuristic, the static template and the reference itself (the model alone when False).
-    noise_scale: multiplies the diffusion's starting noise. 1 is the contract's sampler (what the
-        browser runs); other values are an experiment on the sampler, not a shipped setting.
+    noise_scale: standard deviation of the diffusion's starting sample (default: the model's own,
+        the manifest's `scheduler.initial_noise_scale`, what the browser runs).
     figure: write a PNG of the lip-gap tracks of FIGURE_WORDS under FIGURE_CONDITIONS (those
         that are among the words and conditions run) against the reference and the heuristic.
 
@@ -435,8 +430,8 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
             c = list(CONDITIONS).index(cname)
             audio = condition_audio(seq.audio, cfg.sample_rate, CONDITIONS[cname], np.random.default_rng([seed, c, w]))
             record = cname == "silence"
-            res = run_stream(runtime, audio, steps=steps, noise=scaled(gaussian_noise(seed * 1000 + w), noise_scale),
-                             record=record)
+            res = run_stream(runtime, audio, steps=steps, noise=gaussian_noise(seed * 1000 + w), record=record,
+                             noise_scale=noise_scale)
             if not np.all(np.isfinite(res.frames)):
                 raise RealVoiceError(f"{model}: non-finite vertices on {sid} ({cname})")
             preds = {"model": res.frames}
@@ -463,7 +458,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     if baselines:
         results["reference"] = {"clean": pooled(ref_words, [], [])}
     out = {"model": str(model), "kind": kind, "steps": steps or cfg.inference_steps, "seed": seed,
-           "noise_scale": noise_scale, "words": len(ids),
+           "noise_scale": cfg.noise_scale if noise_scale is None else noise_scale, "words": len(ids),
            "conditions": names, "closure_threshold_mm": CLOSED_MM, "results": results}
     if dyn:
         cat = lambda k: np.concatenate([d[k] for d in dyn])
@@ -561,8 +556,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-baselines", action="store_true")
-    p.add_argument("--noise-scale", type=float, default=1.0,
-                   help="scale of the diffusion's starting noise (1 = the shipped sampler; other values are an experiment)")
+    p.add_argument("--noise-scale", type=float, default=None,
+                   help="standard deviation of the diffusion's starting sample (default: the model's own)")
     p.add_argument("--json", default=None, help="write all numbers to this JSON file")
     p.add_argument("--figure", default=None, help="write a PNG of the lip-gap tracks of a few words")
 

@@ -42,10 +42,12 @@ class PolicyStream:
     """Incremental form of the loop: feed audio as it arrives, collect frames as they are made."""
 
     def __init__(self, runtime: PolicyRuntime, steps: int | None = None,
-                 noise: Callable[[int, tuple], np.ndarray] | None = None, record: bool = False):
+                 noise: Callable[[int, tuple], np.ndarray] | None = None, record: bool = False,
+                 noise_scale: float | None = None):
         self.rt, self.cfg = runtime, runtime.cfg
         cfg = self.cfg
         self.k = steps or cfg.inference_steps
+        self.noise_scale = cfg.noise_scale if noise_scale is None else noise_scale
         self.timesteps = ddim_timesteps(cfg.train_timesteps, self.k)
         self.acp = alphas_cumprod(cfg.train_timesteps)
         self.noise = noise or gaussian_noise(0)
@@ -70,7 +72,7 @@ class PolicyStream:
             noise = np.zeros(shape, np.float32)
             sample = rt.predict_clean(noise, 0, obs)
         else:
-            sample = noise
+            sample = noise * np.float32(self.noise_scale)
             for i, t in enumerate(self.timesteps):
                 t_prev = self.timesteps[i + 1] if i + 1 < len(self.timesteps) else -1
                 sample = ddim_step(sample, rt.predict_noise(sample, t, obs), t, t_prev, self.acp)
@@ -93,7 +95,7 @@ class PolicyStream:
 
 def run_stream(runtime: PolicyRuntime, audio: np.ndarray, steps: int | None = None,
                noise: Callable[[int, tuple], np.ndarray] | None = None, record: bool = False,
-               n_frames: int | None = None) -> StreamResult:
+               n_frames: int | None = None, noise_scale: float | None = None) -> StreamResult:
     """Animate a whole clip: T = ceil(len * fps / sr) frames, x^0 = template, then policy steps
     until x^{T-1} exists; audio past the end is silence."""
     audio = np.asarray(audio, np.float32)
@@ -103,7 +105,7 @@ def run_stream(runtime: PolicyRuntime, audio: np.ndarray, steps: int | None = No
         raise ValueError("audio contains NaN or infinite samples")
     cfg = runtime.cfg
     t = n_frames or frames_for_samples(cfg, len(audio))
-    loop = PolicyStream(runtime, steps=steps, noise=noise, record=record)
+    loop = PolicyStream(runtime, steps=steps, noise=noise, record=record, noise_scale=noise_scale)
     out = [loop.template[None]]
     for _ in range(policy_steps(cfg, t)):
         out.append(loop.step(audio))

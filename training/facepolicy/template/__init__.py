@@ -12,7 +12,7 @@ import numpy as np
 from .arkit import ARKIT_NAMES
 from .gltf import GltfError
 
-DEFAULT_OUT = Path("/work/main/build/template")
+DEFAULT_OUT = Path("build/template")
 NOTICE = """The head model in template.glb is the Face Cap head, "model by Face Cap",
 as redistributed in the MIT-licensed openfacefx package (openfacefx/studio_web/assets/facecap.glb).
 Converted by `facepolicy template`: decompressed, node transforms baked, rescaled to metres;

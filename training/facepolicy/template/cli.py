@@ -6,7 +6,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--glb", default=None, help="glTF/GLB head with ARKit-named morph targets (default: the Face Cap head shipped in openfacefx)")
-    parser.add_argument("--out", default="/work/main/build/template", help="output folder (default: %(default)s)")
+    parser.add_argument("--out", default="build/template", help="output folder (default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
