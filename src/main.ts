@@ -16,7 +16,7 @@ import { MicSession } from './stream/mic-session';
 import { LivePlot } from './ui/plot';
 import { TestHook } from './ui/test-hook';
 import { createArkitSolver, type ArkitSolver } from './face/arkit-solve';
-import { AnimationRecord } from './export/animation-record';
+import { AnimationRecord, MIC_RECORD_SECONDS } from './export/animation-record';
 import { exportAnimationGltf, exportTemplateOf, MAX_VERTEX_ANIMATION_FRAMES } from './export/gltf-export';
 import { encodeFramesFile } from './export/frames-file';
 import { recordWebM } from './export/webm-recorder';
@@ -370,7 +370,7 @@ async function toggleMic(): Promise<void> {
   ui.mic.disabled = true;
   try {
     hook.reset();
-    startRecord(new AnimationRecord({ fps: model.manifest.fps, rest: rest!, source: 'microphone' }));
+    startRecord(new AnimationRecord({ fps: model.manifest.fps, rest: rest!, source: 'microphone', maxSeconds: MIC_RECORD_SECONDS }));
     const s = await MicSession.start(client, model.manifest, rest!, Number(ui.steps.value), (st) => {
       ui.source.textContent = `${s.deviceLabel} · face ${Math.round(st.latency * 1000)} ms behind`;
       hook.micLatency = st.latency;

@@ -11,7 +11,7 @@ import { FileSession } from '../stream/file-session';
 import { MicSession } from '../stream/mic-session';
 import type { BackendInfo, BackendPreference } from '../../workers/protocol';
 import { createArkitSolver, solveArkitWeights, type ArkitSolver } from '../face/arkit-solve';
-import { AnimationRecord, DEFAULT_RECORD_SECONDS } from '../export/animation-record';
+import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from '../export/animation-record';
 import { encodeFramesFile } from '../export/frames-file';
 import { exportAnimationGltf, exportTemplateOf } from '../export/gltf-export';
 import { ReplaySession } from '../export/replay';
@@ -51,7 +51,7 @@ export interface FaceOptions {
   camera?: CameraOptions;
   /** Solve the template's ARKit blendshape weights for every frame (in the `frame` event). */
   arkit?: boolean;
-  /** Seconds of animation kept for export (default 120; a minute of the default head is 58 MB). */
+  /** Seconds of animation kept for export (default 120 for files, 30 for the microphone; a minute of the default head is 58 MB). */
   recordSeconds?: number;
 }
 
@@ -348,13 +348,14 @@ export class FacePlayer extends EventTarget {
     const m = this.model!.manifest;
     // The captured audio is joined into the recording when the microphone stops.
     const batches: Float32Array[] = [];
-    const maxSamples = (this.options.recordSeconds ?? DEFAULT_RECORD_SECONDS) * m.sample_rate;
+    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
+    const maxSamples = seconds * m.sample_rate;
     let kept = 0;
     try {
       const s = await MicSession.start(this.client!, m, this.rest!, this.steps, undefined, (samples) => {
         if (kept < maxSamples) { batches.push(samples.slice()); kept += samples.length; }
       });
-      this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' });
+      this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' }, seconds);
       this.micAudio = batches;
       this.setSession(s);
     } catch (e) {
@@ -397,10 +398,9 @@ export class FacePlayer extends EventTarget {
     return this.recording;
   }
 
-  private beginRecording(audio: DecodedAudio): void {
+  private beginRecording(audio: DecodedAudio, maxSeconds = this.options.recordSeconds ?? DEFAULT_RECORD_SECONDS): void {
     this.recording = new AnimationRecord({
-      fps: this.model!.manifest.fps, rest: this.rest!, audio, source: this.model!.manifest.name,
-      maxSeconds: this.options.recordSeconds,
+      fps: this.model!.manifest.fps, rest: this.rest!, audio, source: this.model!.manifest.name, maxSeconds,
     });
     this.micAudio = [];
   }

@@ -16,6 +16,11 @@ export interface AnimationRecordOptions {
 
 /** Default cap of a recording: two minutes, 116 MB of frames for the 2694-vertex head. */
 export const DEFAULT_RECORD_SECONDS = 120;
+/**
+ * Cap of a microphone session's recording: a live session has no end, and its first 30 s
+ * (29 MB; also the longest vertex animation the glTF export writes) are what an export can use.
+ */
+export const MIC_RECORD_SECONDS = 30;
 
 /**
  * The frames of one playback, as the worker delivered them (frame k belongs to time k / fps), kept

@@ -5,7 +5,8 @@ import { beforeAll, describe, expect, it } from 'vitest';
 import { validateManifest, type Manifest } from '../../src/model/manifest';
 import { AudioStream, PolicyStream, type StepRecord } from '../../src/policy/stream';
 import { OrtGraphs } from '../../workers/ort-graphs';
-import { glbMeshPositions, loadGolden, maxAbs, MODEL_DIR, readBuffer } from './golden';
+import { loadGolden, maxAbs, MODEL_DIR, readBuffer } from './golden';
+import { readTemplateGlb } from './template-glb';
 
 // The model's golden vectors, run through onnxruntime-web's WASM backend under Node.
 ort.env.wasm.numThreads = 1;
@@ -39,7 +40,7 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
   });
 
   it('the template mesh in template.glb is the model\'s template', () => {
-    const fromGlb = glbMeshPositions(resolve(MODEL_DIR, manifest.template.file), manifest.template.mesh);
+    const fromGlb = readTemplateGlb(resolve(MODEL_DIR, manifest.template.file), manifest.template.mesh).restPositions;
     const first = golden.f32(golden.index.stream.steps[0].states as string).subarray(0, manifest.vertex_count * 3);
     expect(fromGlb.length).toBe(manifest.vertex_count * 3);
     expect(maxAbs(fromGlb, first)).toBe(0);

@@ -31,21 +31,6 @@ export function loadGolden(modelDir = MODEL_DIR) {
   return { index, tensor, f32: (key: string) => tensor(key) as Float32Array };
 }
 
-/** POSITION of a named mesh in an uncompressed .glb, as the model's vertex space. */
-export function glbMeshPositions(path: string, mesh: string): Float32Array {
-  const buf = readBuffer(path);
-  const view = new DataView(buf);
-  const jsonLen = view.getUint32(12, true);
-  const gltf = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 20, jsonLen)));
-  const bin = 20 + jsonLen + 8;
-  const node = gltf.nodes.find((n: { name?: string; mesh?: number }) => n.name === mesh && n.mesh !== undefined);
-  const m = node ? gltf.meshes[node.mesh] : gltf.meshes.find((x: { name?: string }) => x.name === mesh);
-  const acc = gltf.accessors[m.primitives[0].attributes.POSITION];
-  if (acc.componentType !== 5126) throw new Error('positions are not float32 (compressed template?)');
-  const bv = gltf.bufferViews[acc.bufferView];
-  return new Float32Array(buf.slice(bin + (bv.byteOffset ?? 0) + (acc.byteOffset ?? 0), bin + (bv.byteOffset ?? 0) + (acc.byteOffset ?? 0) + acc.count * 12));
-}
-
 export function maxAbs(a: ArrayLike<number>, b: ArrayLike<number>): number {
   if (a.length !== b.length) throw new Error(`length ${a.length} != ${b.length}`);
   let m = 0;
