@@ -114,7 +114,7 @@ def test_log_mel_matches_whisper_feature_extractor():
 
 
 def test_mel_filters_are_librosas_slaney_filters():
-    transformers = pytest.importorskip("transformers")
+    pytest.importorskip("transformers")
     from transformers.audio_utils import mel_filter_bank
 
     ref = mel_filter_bank(num_frequency_bins=201, num_mel_filters=80, min_frequency=0.0, max_frequency=8000.0,
