@@ -10,7 +10,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="tiny: seconds, for tests; default: the training corpus (about 3 h of speech, 51 voices)")
     parser.add_argument("--seed", type=int, default=0, help="seed for texts, styles, splits (default 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--template", default="build/template", help="template folder from `facepolicy template`")
+    parser.add_argument("--template", default=None,
+                        help="template folder from `facepolicy template` (default: the shipped head, models/default)")
     parser.add_argument("--engines", default=None, help="comma-separated subset of espeak,mbrola,flite,festival")
     parser.add_argument("--force", action="store_true", help="replace an existing corpus folder (swapped in when the new one is complete)")
 

@@ -19,7 +19,7 @@ from scipy.signal import resample_poly
 
 from ..animation import SpeakerStyle, UpperFaceModel, animate
 from ..speech.base import EngineUnavailable, Speech, SynthesisError, Voice
-from ..template import Template, load_template
+from ..template import SHIPPED_TEMPLATE, Template, load_template
 from .splits import assign_splits
 from .text import aligner_vocabulary, utterance_texts
 from .voices import voice_plan
@@ -142,7 +142,7 @@ def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, templa
     out = Path(out)
     if out.exists() and not replace:
         raise FileExistsError(f"{out} already exists; remove it or pass --force")
-    template_dir = Path(template_dir) if template_dir else Path("build/template")
+    template_dir = Path(template_dir) if template_dir else SHIPPED_TEMPLATE
     template = load_template(template_dir)  # fails early, with the command to create it
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():

@@ -22,7 +22,6 @@ SPELLING = {"palmtree": "palm tree", "fallingstar": "falling star", "moonwalker"
 SAMPLE_RATE = 16000
 # The checkout's shipped model, whose template head the reference faces are built on unless the
 # caller names another (a model folder or a template folder: both hold template.glb + regions.json).
-SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "default"
 
 
 def word_of(stem: str) -> str:
@@ -39,13 +38,13 @@ class RealWordsDataset:
         template.glb) or a `facepolicy template` output folder; default the shipped model's."""
         from ..animation import SpeakerStyle, UpperFaceModel
         from ..speech.align import Aligner
-        from ..template import load_template
+        from ..template import SHIPPED_TEMPLATE, load_template
 
         self.root = Path(root)
         self.files = {p.stem: p for p in sorted(self.root.glob("*.ogg")) + sorted(self.root.glob("*.wav"))}
         if not self.files:
             raise DatasetError(f"{self.root}: no .ogg/.wav recordings (install the Debian package ktuberling-data)")
-        template_dir = Path(template_dir) if template_dir is not None else SHIPPED_MODEL
+        template_dir = Path(template_dir) if template_dir is not None else SHIPPED_TEMPLATE
         if not (template_dir / "template.glb").is_file() or not (template_dir / "regions.json").is_file():
             raise DatasetError(
                 f"{template_dir}: no template.glb + regions.json to build the real words' reference faces on; "

@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stride", type=int, default=1, help="evaluate every Nth sequence (a quick, still mixed subset)")
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--template", default=None,
-                   help="template folder for the jawOpen heuristic (default: the model's or build/template)")
+                   help="template folder for the jawOpen heuristic (default: the model's or the shipped head)")
     p.add_argument("--fit-sequences", type=int, default=60, help="training sequences used to fit the heuristic")
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--threads", type=int, default=2)
@@ -102,7 +102,7 @@ def run(args) -> int:
     import torch
 
     from ..datasets import open_dataset
-    from ..template import load_template
+    from ..template import SHIPPED_TEMPLATE, load_template
     from .stream import TorchRuntime
 
     torch.set_num_threads(args.threads)
@@ -122,7 +122,7 @@ def run(args) -> int:
 
         runtime = TorchRuntime(load_model(args.checkpoint))
         name = f"3DFacePolicy ({args.checkpoint})"
-        template_dir = args.template or "build/template"
+        template_dir = args.template or SHIPPED_TEMPLATE
     if runtime.template.shape != np.asarray(ds.template).shape or not np.allclose(runtime.template, ds.template, atol=1e-6):
         raise SystemExit(f"{args.data}: the dataset's template is not the model's template; metrics would be meaningless")
     steps = args.steps or runtime.cfg.inference_steps

@@ -27,7 +27,8 @@ MAX_DDIM_STEPS_LISTED = 20
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", nargs="?", help="training checkpoint (.pt); omit with --init")
     p.add_argument("--init", action="store_true", help="export a freshly initialised (untrained) model")
-    p.add_argument("--template", default="build/template", help="template folder (template.glb, regions.json)")
+    p.add_argument("--template", default=None,
+                   help="template folder (template.glb, regions.json; default: the shipped head, models/default)")
     p.add_argument("--out", required=True, help="model folder to write, e.g. models/default")
     p.add_argument("--steps", type=int, default=None, help="default DDIM step count written to the manifest")
     p.add_argument("--noise-scale", type=float, default=None,
@@ -40,13 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import torch
 
-    from ..template import load_template
+    from ..template import SHIPPED_TEMPLATE, load_template
     from .checkpoint import load_model
     from .config import ModelConfig
     from .model import FacePolicy
 
     torch.manual_seed(args.seed)
-    template = load_template(args.template)
+    template = load_template(args.template or SHIPPED_TEMPLATE)
     if args.init:
         cfg = ModelConfig(n_vertices=len(template.neutral))
         model = FacePolicy(cfg, template.neutral).eval()

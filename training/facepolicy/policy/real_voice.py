@@ -272,8 +272,7 @@ def pooled(per_word: list[dict], rest: list[dict], rest_gap: list[np.ndarray]) -
 
 def open_policy(source: str | Path, template: str | Path | None, threads: int):
     """(runtime, template asset, kind) for an exported model folder or a training checkpoint."""
-    from ..datasets.realwords import SHIPPED_MODEL
-    from ..template import load_template
+    from ..template import SHIPPED_TEMPLATE, load_template
 
     source = Path(source)
     if source.is_dir():
@@ -289,7 +288,7 @@ def open_policy(source: str | Path, template: str | Path | None, threads: int):
 
         torch.set_num_threads(threads)
         runtime, kind = TorchRuntime(load_model(source)), "checkpoint"
-        folder = Path(template) if template else SHIPPED_MODEL
+        folder = Path(template) if template else SHIPPED_TEMPLATE
         if not (folder / "template.glb").is_file():
             raise RealVoiceError(f"{folder}: no template.glb; pass template= the template or model folder the "
                                  f"checkpoint {source} was trained on")

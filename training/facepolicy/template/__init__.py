@@ -12,7 +12,10 @@ import numpy as np
 from .arkit import ARKIT_NAMES
 from .gltf import GltfError
 
-DEFAULT_OUT = Path("build/template")
+DEFAULT_OUT = Path("build/template")  # where `facepolicy template` writes
+# The head the shipped model was trained on (template.glb + regions.json, as `facepolicy template`
+# writes them), in this checkout: the default wherever a template is read.
+SHIPPED_TEMPLATE = Path(__file__).resolve().parents[3] / "models" / "default"
 NOTICE = """The head model in template.glb is the Face Cap head, "model by Face Cap",
 as redistributed in the MIT-licensed openfacefx package (openfacefx/studio_web/assets/facecap.glb).
 Converted by `facepolicy template`: decompressed, node transforms baked, rescaled to metres;
@@ -71,7 +74,7 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def load_template(path: str | Path = DEFAULT_OUT) -> Template:
+def load_template(path: str | Path = SHIPPED_TEMPLATE) -> Template:
     """Load a template folder (or its template.glb) written by `facepolicy template`."""
     from .gltf import GltfReader
 
@@ -110,4 +113,4 @@ def load_template(path: str | Path = DEFAULT_OUT) -> Template:
                     capture_weights=capture, capture_fps=fps)
 
 
-__all__ = ["ARKIT_NAMES", "DEFAULT_OUT", "GltfError", "Template", "build_template", "default_glb", "load_template"]
+__all__ = ["ARKIT_NAMES", "DEFAULT_OUT", "SHIPPED_TEMPLATE", "GltfError", "Template", "build_template", "default_glb", "load_template"]
