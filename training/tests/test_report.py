@@ -85,7 +85,7 @@ def test_figures_exist_and_are_pictures(report):
 def test_streaming_equals_offline_for_every_trained_variant(report):
     _, runs, _, _ = report
     evals = [json.loads(p.read_text()) for p in runs.glob("*-s*/eval.json")]
-    assert len(evals) == 13  # 3 seeded variants x 2 seeds + 7 single-run variants
+    assert len(evals) == 16  # 3 seeded variants x 2 seeds + 10 single-run variants
     assert all(e["stream_vs_offline_max_abs_m"] == 0.0 for e in evals)
 
 

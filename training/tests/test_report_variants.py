@@ -83,6 +83,70 @@ def test_loss_weights_enter_the_total():
         ModelConfig(**SMALL, loss_diff=0.0, loss_rec=0.0, loss_vel=0.0)
 
 
+def test_lip_loss_is_the_lip_vertices_reconstruction_error_and_enters_the_total(monkeypatch):
+    template, vertices, audio = clip()
+    lip = np.array([2, 5, 7, 11])
+    cfg = ModelConfig(**SMALL, loss_lip=3.0)
+    batch = batch_of(cfg, template, vertices, audio, [0, 9, 30])
+    model = FacePolicy(cfg, template, lip)
+    # A prediction that is exact except for a 1 mm offset of one lip vertex's y in every frame.
+    wrong = batch["actions"].clone().view(3, cfg.horizon, V, 3)
+    wrong[:, 0, 5, 1] += 1.0  # a 1 mm step (actions are eps = 1e3 x metres) at the first frame; it decays by the leak
+    monkeypatch.setattr(model, "predict_clean", lambda noisy, t, obs: wrong.view(3, cfg.horizon, -1))
+    out = model.losses(batch, generator=torch.Generator().manual_seed(0))
+    pred = A.accumulate_torch(batch["start"], wrong, model.template, cfg.eps, cfg.beta, cfg.leak)
+    want = (((pred[:, :, lip] - batch["targets"][:, :, lip]) * cfg.eps) ** 2).mean()
+    assert torch.allclose(out["lip"], want) and float(out["lip"]) > 0.02
+    # L_rec spreads the same error over all 30 vertices, L_lip over the 4 lip vertices: 7.5 times more.
+    assert float(out["lip"]) == pytest.approx(7.5 * float(out["rec"]), rel=1e-4)
+    total = cfg.loss_diff * out["diff"] + cfg.loss_rec * out["rec"] + cfg.loss_vel * out["vel"] + 3.0 * out["lip"]
+    assert torch.allclose(out["total"], total)
+    assert "lip" not in FacePolicy(ModelConfig(**SMALL), template).losses(batch)  # off by default: the paper's loss
+
+
+def test_lip_loss_needs_valid_lip_indices_and_leaves_checkpoints_alone():
+    template, _, _ = clip()
+    cfg = ModelConfig(**SMALL, loss_lip=1.0)
+    _, vertices, audio = clip()
+    with pytest.raises(ValueError, match="lip vertex indices"):  # loading for inference needs none
+        FacePolicy(cfg, template).losses(batch_of(cfg, template, vertices, audio, [0]))
+    with pytest.raises(ValueError, match="outside the 30 vertices"):
+        FacePolicy(cfg, template, np.array([3, 30]))
+    with pytest.raises(ValueError, match="loss weights"):
+        ModelConfig(**SMALL, loss_lip=-1.0)
+    # The lip indices are a training detail: not in the state dict, so exported graphs are unchanged.
+    assert "lip" not in FacePolicy(cfg, template, np.array([1, 2])).state_dict()
+    # A config saved before the field existed still loads, as the paper's loss.
+    d = ModelConfig(**SMALL).to_dict()
+    del d["loss_lip"]
+    assert ModelConfig.from_dict(d).loss_lip == 0.0
+
+
+def test_class_balanced_viseme_loss_weights_rare_classes_up():
+    import torch.nn.functional as F
+
+    template, vertices, audio = clip()
+    torch.manual_seed(0)
+    plain = FacePolicy(ModelConfig(**SMALL), template)
+    balanced = FacePolicy(ModelConfig(**SMALL, viseme_balance=0.5), template)
+    balanced.load_state_dict(plain.state_dict())
+    batch = batch_of(plain.cfg, template, vertices, audio, [0, 9, 30])
+    labels = torch.full_like(batch["visemes"], 10)  # mostly one vowel class...
+    labels[:, 3] = 1  # ...and one closure frame (PP) per window
+    labels[0, 0] = -1  # unknown frames stay out
+    batch["visemes"] = labels
+    g = lambda: torch.Generator().manual_seed(0)
+    logits = plain.viseme_head(plain.encode_audio(batch["audio"])).reshape(-1, plain.cfg.n_visemes)
+    ce = F.cross_entropy(logits, labels.reshape(-1), reduction="none", ignore_index=-1)
+    flat = labels.reshape(-1)
+    w = torch.where(flat == 1, 3.0 ** -0.5, torch.where(flat == 10, 44.0 ** -0.5, 0.0))  # 3 PP, 44 vowel frames
+    with torch.no_grad():
+        assert torch.allclose(plain.losses(batch, 1.0, generator=g())["viseme"], ce[flat >= 0].mean(), atol=1e-6)
+        assert torch.allclose(balanced.losses(batch, 1.0, generator=g())["viseme"], (w * ce).sum() / w.sum(), atol=1e-6)
+    with pytest.raises(ValueError, match="viseme_balance"):
+        ModelConfig(**SMALL, viseme_balance=2.0)
+
+
 def test_whole_sequence_windows_start_at_the_first_frame():
     template, vertices, audio = clip(frames=50)
     from facepolicy.datasets.base import Sequence
@@ -112,7 +176,8 @@ def test_without_adaptive_scaling_actions_are_eps_times_displacements():
 def test_variant_table_and_selection():
     vs = all_variants(242)
     slugs = [v.slug for v in vs]
-    assert slugs[:4] == ["full", "regression", "jaw", "static"] and len(set(slugs)) == 12
+    assert slugs[:4] == ["full", "regression", "jaw", "static"] and len(set(slugs)) == 15
+    assert [v.overrides["loss_lip"] for v in vs if v.slug.startswith("lip")] == [0.25, 1.0]
     assert [v.slug for v in vs if v.seeds == 3] == ["full", "regression", "no-action"]
     for v in vs:  # every override is a valid model config
         if v.kind == "trained":

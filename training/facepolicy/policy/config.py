@@ -67,6 +67,14 @@ class ModelConfig:
     loss_diff: float = 1.0
     loss_rec: float = 2.0
     loss_vel: float = 0.5
+    # Extra weight on the lip region's reconstruction (mm², the mean over the dataset's lip
+    # vertices): L_rec averages over the whole head, where the lips are 8 % of the vertices, so
+    # closures and vowel openings barely move it. 0 = the paper's loss.
+    loss_lip: float = 0.0
+    # Class balance of the auxiliary viseme loss: each class weighted by its frequency in the
+    # batch to the power -viseme_balance (0 = plain cross-entropy; 0.5 = inverse square root).
+    # Closures (PP) are few and short frames, so plain cross-entropy can all but ignore them.
+    viseme_balance: float = 0.0
 
     def __post_init__(self):
         if self.n_obs < 1 or self.n_act < 1 or self.n_obs - 1 + self.n_act > self.horizon:
@@ -93,7 +101,10 @@ class ModelConfig:
         if self.whole_sequence and (self.n_obs != 1 or self.n_act != self.horizon):
             raise ValueError(f"whole_sequence needs n_obs = 1 and n_act = horizon, got n_obs={self.n_obs}, "
                              f"n_act={self.n_act}, horizon={self.horizon}")
-        if min(self.loss_diff, self.loss_rec, self.loss_vel) < 0 or self.loss_diff + self.loss_rec + self.loss_vel <= 0:
+        if not 0.0 <= self.viseme_balance <= 1.0:
+            raise ValueError(f"viseme_balance must be in [0, 1], got {self.viseme_balance}")
+        if min(self.loss_diff, self.loss_rec, self.loss_vel, self.loss_lip) < 0 or \
+                self.loss_diff + self.loss_rec + self.loss_vel + self.loss_lip <= 0:
             raise ValueError("loss weights must be >= 0 and not all zero")
 
     @property

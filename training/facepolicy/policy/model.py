@@ -1,5 +1,6 @@
 """3DFacePolicy: perception (audio encoder + state encoder + GRU) and decision (conditional U-Net
-denoiser), with the training losses L = 1 L_diff + 2 L_rec + 0.5 L_vel (+ an auxiliary viseme loss).
+denoiser), with the training losses L = 1 L_diff + 2 L_rec + 0.5 L_vel (+ an auxiliary viseme loss and, when
+configured, extra weight on the lip region).
 
 The denoiser predicts noise (epsilon-prediction), but parametrised through the clean sample:
 the U-Net outputs clean actions x0_hat and eps_hat = (a_t - sqrt(abar_t) x0_hat) / sqrt(1 - abar_t).
@@ -25,13 +26,19 @@ MIN_SNR_GAMMA = 5.0
 
 
 class FacePolicy(nn.Module):
-    def __init__(self, cfg: ModelConfig, template: np.ndarray | torch.Tensor):
+    def __init__(self, cfg: ModelConfig, template: np.ndarray | torch.Tensor, lip: np.ndarray | None = None):
+        """lip: the dataset's lip-region vertex indices, needed only to train with cfg.loss_lip > 0."""
         super().__init__()
         template = torch.as_tensor(np.asarray(template, np.float32))
         if template.shape != (cfg.n_vertices, 3):
             raise ValueError(f"template has shape {tuple(template.shape)}, config expects ({cfg.n_vertices}, 3)")
+        if lip is not None and len(lip) and (int(np.min(lip)) < 0 or int(np.max(lip)) >= cfg.n_vertices):
+            raise ValueError(f"lip vertex indices reach {int(np.max(lip))}, outside the {cfg.n_vertices} vertices")
         self.cfg = cfg
         self.register_buffer("template", template)
+        # Not persistent: a loss detail, so checkpoints and exported graphs stay the same.
+        self.register_buffer("lip", torch.as_tensor(np.asarray(lip if lip is not None else [], np.int64)),
+                             persistent=False)
         self.register_buffer("acp", torch.tensor(alphas_cumprod(cfg.train_timesteps), dtype=torch.float32))
         self.audio_encoder = make_audio_encoder(cfg)
         self.perception = Perception(cfg, template)
@@ -98,11 +105,24 @@ class FacePolicy(nn.Module):
 
         out = {"diff": l_diff, "rec": l_rec, "vel": l_vel}
         weights = {"diff": cfg.loss_diff, "rec": cfg.loss_rec, "vel": cfg.loss_vel}
+        if cfg.loss_lip > 0:
+            if len(self.lip) == 0:
+                raise ValueError(f"loss_lip = {cfg.loss_lip} needs the dataset's lip vertex indices: "
+                                 "pass them as FacePolicy(cfg, template, lip)")
+            out["lip"] = (((pred[:, :, self.lip] - target[:, :, self.lip]) * cfg.eps) ** 2).mean()
+            weights["lip"] = cfg.loss_lip
         total = sum(weights[k] * v for k, v in out.items())
         visemes = batch.get("visemes")
         if visemes is not None and (visemes >= 0).any():
             logits = self.viseme_head(feats)
-            out["viseme"] = F.cross_entropy(logits.reshape(-1, cfg.n_visemes), visemes.reshape(-1), ignore_index=-1)
+            labels = visemes.reshape(-1)
+            class_weight = None
+            if cfg.viseme_balance > 0:
+                counts = torch.bincount(labels[labels >= 0], minlength=cfg.n_visemes).float()
+                class_weight = torch.where(counts > 0, counts.clamp(min=1) ** -cfg.viseme_balance, torch.zeros_like(counts))
+            # With class weights the mean is over the weights of the labelled frames: a weighted average.
+            out["viseme"] = F.cross_entropy(logits.reshape(-1, cfg.n_visemes), labels, weight=class_weight,
+                                            ignore_index=-1)
             total = total + viseme_weight * out["viseme"]
         out["total"] = total
         return out

@@ -114,8 +114,8 @@ def train(ds, args) -> int:
     if not train_ids:
         raise SystemExit(f"{args.data}: the train split is empty")
 
-    model = FacePolicy(cfg, template).to(device)
-    ema = FacePolicy(cfg, template).to(device)
+    model = FacePolicy(cfg, template, ds.lip).to(device)
+    ema = FacePolicy(cfg, template, ds.lip).to(device)
     ema.load_state_dict(model.state_dict())
     ema.requires_grad_(False)
     decay_params = [p for n, p in model.named_parameters() if p.dim() >= 2]
@@ -204,7 +204,7 @@ def train(ds, args) -> int:
         fig, ax = plt.subplots(figsize=(7, 4))
         for kind, style in (("train", "-"), ("val", "o-")):
             r = [x for x in rows if x["kind"] == kind]
-            for key in ("total", "diff", "rec", "vel", "viseme"):
+            for key in ("total", "diff", "rec", "vel", "lip", "viseme"):
                 pts = [(x["step"], x[key]) for x in r if key in x]
                 if pts:
                     ax.plot(*zip(*pts), style, label=f"{kind} {key}", markersize=3, linewidth=1)

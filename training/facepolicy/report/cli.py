@@ -43,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                     "(the report still lists every variant)")
     p.add_argument("--shipped", default=None, metavar="CHECKPOINT",
                    help="also evaluate this training checkpoint (e.g. runs/default/last.pt) under the same protocol")
+    p.add_argument("--shipped-noise-scale", type=float, default=None, metavar="S",
+                   help="DDIM starting-noise scale for --shipped (default: the shipped models/default manifest's "
+                        "scheduler.initial_noise_scale, i.e. the checkpoint sampled as the browser samples it)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--pool", type=int, default=96, help="training sequences each run holds in memory (train --pool)")
 
@@ -60,6 +63,17 @@ def make_plan(args):
                                                   (FULL["steps"], FULL["eval_sequences"]) else "custom"))
 
 
+def shipped_noise_scale(given: float | None) -> float:
+    if given is not None:
+        if not 0.0 < given <= 1.0:
+            raise SystemExit(f"--shipped-noise-scale must be in (0, 1], got {given:g}")
+        return given
+    from ..policy.package import read_manifest
+    from ..template import SHIPPED_TEMPLATE
+
+    return float(read_manifest(SHIPPED_TEMPLATE)["scheduler"].get("initial_noise_scale", 1.0))
+
+
 def command_line(args, plan) -> str:
     parts = ["facepolicy report"] + (["--quick"] if args.quick else [])
     parts += [f"--data {plan.data}", f"--runs {plan.runs}", f"--out {args.out}", f"--seed {plan.seed}"]
@@ -67,7 +81,8 @@ def command_line(args, plan) -> str:
                                  ("--fit-sequences", args.fit_sequences, None), ("--batch-size", args.batch_size, 32),
                                  ("--seeds", args.seeds, 3), ("--pool", args.pool, 96),
                                  ("--ddim-steps", args.ddim_steps, None),
-                                 ("--model-config", args.model_config, None), ("--shipped", args.shipped, None)):
+                                 ("--model-config", args.model_config, None), ("--shipped", args.shipped, None),
+                                 ("--shipped-noise-scale", args.shipped_noise_scale, None)):
         if value != default:
             parts.append(f"{flag} {value}")
     return " ".join(parts)
@@ -94,7 +109,7 @@ def run(args) -> int:
     variants = all_variants(protocol["longest_test_frames"], plan.seeds)
     chosen = list(select(variants, args.variants))
     if args.shipped:
-        variants.append(shipped_variant(args.shipped))
+        variants.append(shipped_variant(args.shipped, shipped_noise_scale(args.shipped_noise_scale)))
         chosen.append(variants[-1])
     for v in chosen:
         for run_seed, name in enumerate(v.run_names()):
@@ -157,6 +172,33 @@ def full_mode_estimate(results, plan) -> str:
             f"{'; '.join(parts)}). Speeds measured while other work shared the cores make this an upper bound.")
 
 
+def uncontended_estimate(results, plan) -> str:
+    """What the full mode costs when each run has a core: the report's runs share two cores with
+    whatever else runs, and their measured speeds spread several-fold with it. Each model size is
+    timed at the fastest step it reached in this report."""
+    import numpy as np
+
+    fastest: dict[int, float] = {}
+    for r in results.values():
+        for e in r.runs if r.variant.kind == "trained" else []:
+            size = int(e.get("parameters", 0))
+            fastest[size] = min(fastest.get(size, np.inf), e["trained_s"] / max(e["train_steps"], 1))
+    total, speeds = 0.0, [e["trained_s"] / max(e["train_steps"], 1)
+                          for r in results.values() if r.variant.kind == "trained" for e in r.runs]
+    for r in results.values():
+        if not r.runs:
+            continue
+        per_seq = min(e["inference_s"] / max(len(e["per_sequence"]), 1) for e in r.runs)
+        total += len(r.variant.run_names()) * per_seq * FULL["eval_sequences"]
+        if r.variant.kind == "trained":
+            total += len(r.variant.run_names()) * fastest[int(r.runs[0].get("parameters", 0))] * FULL["steps"]
+    if not speeds:
+        return ""
+    return (f"Training speed varied {min(speeds):.2f}–{max(speeds):.2f} s/step with what else shared the two cores. "
+            f"At each model size's fastest measured speed, the full mode takes about {total / 3600:.1f} h of compute "
+            f"here: about {total / 7200:.1f} h as two processes with a core each (`--variants` splits the rows).")
+
+
 def write_report(args, plan, ds, protocol, variants) -> Path:
     from . import figures
     from .markdown import Context, write
@@ -192,7 +234,7 @@ def write_report(args, plan, ds, protocol, variants) -> Path:
                   seed=plan.seed, model_sizes=plan.model_overrides,
                   ddim=f"{plan.ddim_steps} steps" if plan.ddim_steps else "with each model's own step count",
                   scaling=scaling_stats(ds, protocol["ids"]), figures=drawn,
-                  estimate=full_mode_estimate(results, plan) if plan.mode != "full" else "",
+                  estimate=full_mode_estimate(results, plan) if plan.mode != "full" else uncontended_estimate(results, plan),
                   compute_s=sum(e["inference_s"] + (e.get("trained_s", 0.0) if r.variant.kind == "trained" else 0.0)
                                 for r in results.values() for e in r.runs),
                   fps=float(ds.fps))

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .stats import LEVEL
-from .variants import Variant
+from .variants import OURS, Variant
 
 # (metric, header, factor from SI units); lower is better except mouth r.
 COLUMNS = [("mve", "MVE (mm)", 1e3), ("lve", "LVE (mm²)", 1e6), ("fdd", "FDD (mm²)", 1e6),
@@ -92,6 +92,7 @@ def difference_table(results: dict, slugs: list[str]) -> list[str]:
 
 
 def verdict(r, metric: str, higher_is_worse: bool = True) -> str:
+    """How the variant (not the full model) fares on `metric`: "worse", "better" or not resolved."""
     d = r.versus_full.get(metric)
     if d is None:
         return "not measured"
@@ -103,18 +104,19 @@ def verdict(r, metric: str, higher_is_worse: bool = True) -> str:
 
 def claims(results: dict) -> tuple[list[str], list[str], list[str]]:
     """Table rows, and the lists of claims that hold / do not hold on our data."""
-    rows = ["| paper's claim | our data (variant vs full model) | holds? |", "|---|---|---|"]
+    rows = ["| paper's claim | our data: how the variant fares against the full model | holds? |", "|---|---|---|"]
     hold, fail = [], []
     full = results.get("full")
     if full is None or not full.ok:
         return rows + ["| — | the full model has not been evaluated yet | — |"], hold, fail
 
-    def add(claim: str, r, metrics, expect: str, higher_is_worse=True):
+    def add(claim: str, r, metrics, expect: str, who: str, higher_is_worse=True):
         if r is None or not r.ok:
             rows.append(f"| {claim} | *{r.status if r else 'not run'}* | — |")
             return
         found = {m: verdict(r, m, higher_is_worse) for m in metrics}
-        text = ", ".join(f"{NAMES[m]}: {v}" for m, v in found.items())
+        # Name the variant in every verdict: "MVE: better" alone reads as if the full model were.
+        text = ", ".join(f"{NAMES[m]}: " + (f"{who} {v}" if v in ("worse", "better") else v) for m, v in found.items())
         good = [m for m, v in found.items() if v == expect]
         opposite = [m for m, v in found.items() if v not in (expect, "no real difference", "not measured")]
         if len(good) == len(metrics):
@@ -132,7 +134,7 @@ def claims(results: dict) -> tuple[list[str], list[str], list[str]]:
         (hold if mark == "yes" or mark.startswith("partly") else fail).append(f"{claim}: {mark}; {text}")
 
     reg = results.get("regression")
-    add("the full model beats a deterministic regression (Table I)", reg, PAPER_METRICS, "worse")
+    add("the full model beats a deterministic regression (Table I)", reg, PAPER_METRICS, "worse", "regression")
     if reg is not None and reg.ok and "lip_jerk" in reg.versus_full:
         d = reg.versus_full["lip_jerk"]
         v = "no real difference" if not d.real else ("regression rougher" if d.delta > 0 else "regression smoother")
@@ -141,15 +143,15 @@ def claims(results: dict) -> tuple[list[str], list[str], list[str]]:
         v += f" (lower jerk = smoother; ground truth {_num(gt)} m/s³; a face that moves less is smoother too)"
         rows.append(f"| its trajectories are smoother than regression's (Fig. 4) | lip jerk: {v} | {mark} |")
         (hold if mark == "yes" else fail).append(f"smoother than regression (Fig. 4): {mark}; lip jerk: {v}")
-    for slug, claim in (("no-action", "w/o action is worse (Table III)"),
-                        ("no-scaling", "w/o adaptive scaling is worse (Table III)"),
-                        ("no-policy", "w/o the policy loop is worse (Table III)"),
-                        ("h8", "horizon 8/4/4 is worse than 16/8/8 (Table III)"),
-                        ("h24", "horizon 24/12/12 is worse than 16/8/8 (Table III)"),
-                        ("no-rec", "w/o L_rec is worse (Table III)"),
-                        ("no-vel", "w/o L_vel is worse (Table III)"),
-                        ("no-diff", "w/o L_diff is worse (Table III)")):
-        add(claim, results.get(slug), PAPER_METRICS, "worse")
+    for slug, claim, who in (("no-action", "w/o action is worse (Table III)", "w/o action"),
+                             ("no-scaling", "w/o adaptive scaling is worse (Table III)", "w/o scaling"),
+                             ("no-policy", "w/o the policy loop is worse (Table III)", "w/o policy loop"),
+                             ("h8", "horizon 8/4/4 is worse than 16/8/8 (Table III)", "8/4/4"),
+                             ("h24", "horizon 24/12/12 is worse than 16/8/8 (Table III)", "24/12/12"),
+                             ("no-rec", "w/o L_rec is worse (Table III)", "w/o L_rec"),
+                             ("no-vel", "w/o L_vel is worse (Table III)", "w/o L_vel"),
+                             ("no-diff", "w/o L_diff is worse (Table III)", "w/o L_diff")):
+        add(claim, results.get(slug), PAPER_METRICS, "worse", who)
     return rows, hold, fail
 
 
@@ -178,6 +180,21 @@ def speed_table(results: dict, slugs: list[str], fps: float) -> list[str]:
 
 METHOD_ROWS = ["full", "regression", "jaw", "static", "shipped"]
 ABLATION_ROWS = ["no-action", "no-scaling", "no-policy", "h8", "full", "h24", "no-rec", "no-vel", "no-diff"]
+OUR_ROWS = ["full", *OURS]  # beyond the paper: the lip-region loss, class-balanced visemes
+
+
+def _budget_caveat(ctx: Context, results: dict) -> list[str]:
+    """How short the variants' training is next to the shipped model's, which changes what the verdicts mean."""
+    shipped = results.get("shipped")
+    if shipped is None or not shipped.ok:
+        return []
+    steps = int(np.mean([e["train_steps"] for e in shipped.runs]))
+    scale = shipped.runs[0].get("noise_scale")
+    sampled = f"; it is sampled as shipped, starting noise × {scale:g}, the variants at × 1" if scale not in (None, 1.0) else ""
+    return [f"- **Budget**: {ctx.steps} steps is {ctx.steps / steps:.0%} of the shipped model's {steps} (the same "
+            "recipe run for 75 minutes), which is what fits every variant and seed into the report's 2.5-hour "
+            "budget. The verdicts are about models trained this briefly; the shipped row shows what the full "
+            f"model reaches with the longer budget{sampled}."]
 
 
 def write(ctx: Context, results: dict, protocol: dict) -> str:
@@ -189,7 +206,8 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
                 "that every variant trains, runs and is measured; they say nothing about how the methods compare. "
                 "The full report is `facepolicy report` (see *Reproduce*).", ""]
     out += [f"Generated by `{ctx.command}` ({ctx.mode} mode, seed {ctx.seed}; its runs took {ctx.compute_s / 60:.0f} min "
-            "of training and evaluation on this machine).", "",
+            "of training and evaluation, summed over runs, on this machine while other work shared it; what it "
+            "costs on free cores is under *Speed and streaming*).", "",
             "## Setup", "",
             f"- **Data**: `{ctx.data}`; splits by voice (train {ctx.split_sizes['train']}, val {ctx.split_sizes['val']}, "
             f"test {ctx.split_sizes['test']} sequences). Evaluated: {ctx.evaluated} test sequences "
@@ -198,6 +216,7 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             "(the whole-sequence variant: the same frames per step, i.e. batch × 16 / horizon whole clips), the same augmentation, "
             f"EMA weights evaluated. Seeded variants: {ctx.seeds} training seeds each. Model sizes: "
             f"{ctx.model_sizes or 'the defaults of policy/config.py'}.",
+            *_budget_caveat(ctx, results),
             f"- **Inference**: the reference streaming loop (closed loop on the model's own states, exactly the "
             f"browser's algorithm), DDIM {ctx.ddim}, the same noise for every variant on a given sequence and seed.",
             "- **Spread**: each cell is the mean over sequences (and seeds) with its "
@@ -207,7 +226,16 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             ""]
     out += ["## Comparison with baselines (the paper's Table I)", ""] + values_table(results, METHOD_ROWS) + [""]
     out += ["## Ablations (the paper's Table III)", ""] + values_table(results, ABLATION_ROWS) + [""]
-    out += ["## Differences to the full model", ""] + difference_table(results, METHOD_ROWS + ABLATION_ROWS) + [""]
+    if any(results.get(s) is not None and results[s].ok for s in OUR_ROWS if s != "full"):
+        out += ["## Beyond the paper: losses aimed at the lips", "",
+                "Two changes tried for lip sync, each alone on the full model: L_lip, the mean squared error of the "
+                "225 lip vertices reconstructed from the predicted clean actions (mm², as L_rec but over the lips "
+                "only; L_rec averages over the whole head, where the lips are 8 % of the vertices), added with the "
+                "weight given; and the auxiliary viseme loss with each class weighted by its batch frequency to the "
+                "power −½, so that the few, short closure frames (PP) count.", ""]
+        out += values_table(results, OUR_ROWS) + [""]
+    out += ["## Differences to the full model", ""] + difference_table(
+        results, METHOD_ROWS + ABLATION_ROWS + [s for s in OUR_ROWS if s != "full"]) + [""]
     rows, hold, fail = claims(results)
     out += ["## The paper's claims on our data", ""]
     if quick:
@@ -235,7 +263,7 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             "(2 CPU cores, shared). *stream = offline*: the largest vertex difference between feeding one clip's "
             "audio in 128-sample blocks, stepping as soon as a window is complete (as the browser does), and "
             "inference over the whole clip at once, on the same noise.", ""]
-    out += speed_table(results, METHOD_ROWS + [s for s in ABLATION_ROWS if s != "full"], ctx.fps) + [""]
+    out += speed_table(results, METHOD_ROWS + [s for s in ABLATION_ROWS + OUR_ROWS if s != "full"], ctx.fps) + [""]
     if ctx.estimate:
         out += [ctx.estimate, ""]
     out += ["## Notes", "",

@@ -208,6 +208,8 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
         if not last.is_file():
             raise SystemExit(f"{last}: no such checkpoint to evaluate")
         stamp = f"{last.stat().st_size}:{last.stat().st_mtime_ns}"
+        if variant.noise_scale is not None:
+            stamp += f":noise {variant.noise_scale:g}"
     if eval_file.is_file():
         cached = json.loads(eval_file.read_text())
         if cached.get("protocol") == protocol_id and cached.get("checkpoint") == stamp:
@@ -284,12 +286,13 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
 
     def predict(seq, i):
         res = run_stream(rt, seq.audio, steps=k, noise=gaussian_noise(noise_seed(plan.seed, run_seed, i)),
-                         n_frames=len(seq.vertices))
+                         n_frames=len(seq.vertices), noise_scale=variant.noise_scale)
         return res.frames, res.clamped_actions
 
     info = {"train_steps": state["step"], "trained_s": state.get("trained_s", 0.0), "ddim_steps": k,
+            "noise_scale": variant.noise_scale if variant.noise_scale is not None else model.cfg.noise_scale,
             "parameters": count_parameters(model), "seed": seed, "runtime": rt,
             "config": {key: val for key, val in model.cfg.to_dict().items()
                        if key in ("horizon", "n_obs", "n_act", "representation", "decoder", "whole_sequence", "beta",
-                                  "loss_diff", "loss_rec", "loss_vel")}}
+                                  "loss_diff", "loss_rec", "loss_vel", "loss_lip")}}
     return predict, model.cfg, info

@@ -8,6 +8,9 @@ from dataclasses import dataclass, field
 # A Λ = exp(-β r²) within 1e-10 of 1 for any displacement the data reaches (r < 10 m):
 # "without adaptive scaling" is then a = ε·D to float32 precision, through the same code path.
 NO_SCALING_BETA = 1e-12
+LIP_LOSS_WEIGHTS = (0.25, 1.0)
+# Our additions beyond the paper's comparisons (their own section of the report).
+OURS = [*(f"lip{w:g}" for w in LIP_LOSS_WEIGHTS), "viseme-balanced"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +26,7 @@ class Variant:
     # windows long, so its batch is that much smaller (32 windows of 16 frames = 2 clips of 256).
     batch_divisor: int = 1
     checkpoint: str = ""  # kind "checkpoint": the training checkpoint evaluated
+    noise_scale: float | None = None  # DDIM's starting-noise scale; None = the model config's
 
     def run_names(self) -> list[str]:
         if self.kind != "trained":
@@ -61,13 +65,20 @@ def all_variants(longest_clip_frames: int, seeds: int = 3) -> list[Variant]:
         Variant("no-rec", "w/o L_rec", "loss", overrides={"loss_rec": 0.0}, paper="worse, MVE and UFVE most"),
         Variant("no-vel", "w/o L_vel", "loss", overrides={"loss_vel": 0.0}, paper="worse, FDD most"),
         Variant("no-diff", "w/o L_diff", "loss", overrides={"loss_diff": 0.0}, paper="worse, FDD most"),
+        # Ours, not the paper's: the lip region's reconstruction weighted up (ModelConfig.loss_lip).
+        *[Variant(f"lip{w:g}", f"+ lip-region loss (L_lip × {w:g}; ours)", "loss", overrides={"loss_lip": w})
+          for w in LIP_LOSS_WEIGHTS],
+        Variant("viseme-balanced", "class-balanced viseme loss (inverse √frequency; ours)", "loss",
+                overrides={"viseme_balance": 0.5}),
     ]
 
 
-def shipped_variant(checkpoint: str) -> Variant:
-    """An existing checkpoint (the shipped default model) evaluated under the same protocol."""
-    return Variant("shipped", f"shipped default model (`{checkpoint}`, its own training budget)", "method",
-                   kind="checkpoint", checkpoint=checkpoint)
+def shipped_variant(checkpoint: str, noise_scale: float | None = None) -> Variant:
+    """An existing checkpoint (the shipped default model) evaluated under the same protocol, sampled
+    as the shipped manifest samples it (its scheduler's starting-noise scale, set at export)."""
+    sampled = f", sampled at s = {noise_scale:g}" if noise_scale is not None else ""
+    return Variant("shipped", f"shipped default model (`{checkpoint}`, its own training budget{sampled})", "method",
+                   kind="checkpoint", checkpoint=checkpoint, noise_scale=noise_scale)
 
 
 def select(variants: list[Variant], names: str | None) -> list[Variant]:
