@@ -290,5 +290,9 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
     if protocol.get("mouth_note"):
         out += [f"- Mouth opening not measured: {protocol['mouth_note']}."]
     out += ["", "## Reproduce", "", "```sh", "facepolicy report            # full mode: resumable, runs/report/<variant>/",
-            "facepolicy report --quick    # the smoke test (minutes)", "```", ""]
+            "facepolicy report --quick    # the smoke test (minutes)",
+            "# on two cores, two processes share the rows; the last one to finish writes the whole report:",
+            "facepolicy report --variants full,regression,no-action,no-scaling,no-policy --shipped runs/default/last.pt &",
+            "facepolicy report --variants h8,h24,no-rec,no-vel,no-diff,lip0.25,lip1,viseme-balanced --shipped runs/default/last.pt",
+            "```", ""]
     return "\n".join(out)
