@@ -291,8 +291,9 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
         out += [f"- Mouth opening not measured: {protocol['mouth_note']}."]
     out += ["", "## Reproduce", "", "```sh", "facepolicy report            # full mode: resumable, runs/report/<variant>/",
             "facepolicy report --quick    # the smoke test (minutes)",
-            "# on two cores, two processes share the rows; the last one to finish writes the whole report:",
-            "facepolicy report --variants full,regression,no-action,no-scaling,no-policy --shipped runs/default/last.pt &",
-            "facepolicy report --variants h8,h24,no-rec,no-vel,no-diff,lip0.25,lip1,viseme-balanced --shipped runs/default/last.pt",
+            "# on two cores, two processes share the rows; the last one to finish writes the whole report",
+            "# (CHECKPOINT: the shipped model's training checkpoint, evaluated beside the variants):",
+            "facepolicy report --variants full,regression,no-action,no-scaling,no-policy --shipped CHECKPOINT &",
+            "facepolicy report --variants h8,h24,no-rec,no-vel,no-diff,lip0.25,lip1,viseme-balanced --shipped CHECKPOINT",
             "```", ""]
     return "\n".join(out)
