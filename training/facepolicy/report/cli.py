@@ -149,51 +149,58 @@ def scaling_stats(ds, ids: list[str]) -> dict:
     return {"beta": cfg.beta, "min": float(lam.min()), "median": float(np.median(lam))}
 
 
+def _step_s(e: dict) -> float:
+    return e["trained_s"] / max(e["train_steps"], 1)
+
+
+def _eval_s(e: dict) -> float:
+    return e["inference_s"] / max(len(e["per_sequence"]), 1)
+
+
+def full_mode_seconds(results, eval_speed, step_speed) -> float:
+    """Compute seconds of the full mode: every run of every variant, evaluated at eval_speed(result)
+    seconds per sequence and, when trained, trained at step_speed(result) seconds per step."""
+    total = 0.0
+    for r in results.values():
+        if not r.runs:
+            continue
+        runs = len(r.variant.run_names())
+        total += runs * eval_speed(r) * FULL["eval_sequences"]
+        if r.variant.kind == "trained":
+            total += runs * step_speed(r) * FULL["steps"]
+    return total
+
+
 def full_mode_estimate(results, plan) -> str:
     """Hours the full mode would take here, from this run's measured per-variant speeds."""
     import numpy as np
 
-    total, parts = 0.0, []
-    for slug, r in results.items():
-        if not r.runs:
-            continue
-        per_seq = np.mean([e["inference_s"] / max(len(e["per_sequence"]), 1) for e in r.runs])
-        runs = len(r.variant.run_names())
-        t = runs * per_seq * FULL["eval_sequences"]
-        if r.variant.kind == "trained":
-            sps = np.mean([e["trained_s"] / max(e["train_steps"], 1) for e in r.runs])
-            t += runs * sps * FULL["steps"]
-            parts.append(f"{slug} {sps:.2f} s/step")
-        total += t
-    if not parts:
+    trained = [(slug, np.mean([_step_s(e) for e in r.runs])) for slug, r in results.items()
+               if r.runs and r.variant.kind == "trained"]
+    if not trained:
         return ""
+    total = full_mode_seconds(results, lambda r: np.mean([_eval_s(e) for e in r.runs]),
+                              lambda r: np.mean([_step_s(e) for e in r.runs]))
     return (f"**Full mode on this machine, estimated from these speeds**: about {total / 3600:.1f} h "
             f"({FULL['steps']} steps per run, {FULL['eval_sequences']} test sequences; measured training speeds: "
-            f"{'; '.join(parts)}). Speeds measured while other work shared the cores make this an upper bound.")
+            f"{'; '.join(f'{slug} {sps:.2f} s/step' for slug, sps in trained)}). Speeds measured while other work "
+            "shared the cores make this an upper bound.")
 
 
 def uncontended_estimate(results, plan) -> str:
     """What the full mode costs when each run has a core: the report's runs share two cores with
     whatever else runs, and their measured speeds spread several-fold with it. Each model size is
     timed at the fastest step it reached in this report."""
-    import numpy as np
-
+    speeds = [_step_s(e) for r in results.values() if r.variant.kind == "trained" for e in r.runs]
+    if not speeds:
+        return ""
     fastest: dict[int, float] = {}
     for r in results.values():
         for e in r.runs if r.variant.kind == "trained" else []:
             size = int(e.get("parameters", 0))
-            fastest[size] = min(fastest.get(size, np.inf), e["trained_s"] / max(e["train_steps"], 1))
-    total, speeds = 0.0, [e["trained_s"] / max(e["train_steps"], 1)
-                          for r in results.values() if r.variant.kind == "trained" for e in r.runs]
-    for r in results.values():
-        if not r.runs:
-            continue
-        per_seq = min(e["inference_s"] / max(len(e["per_sequence"]), 1) for e in r.runs)
-        total += len(r.variant.run_names()) * per_seq * FULL["eval_sequences"]
-        if r.variant.kind == "trained":
-            total += len(r.variant.run_names()) * fastest[int(r.runs[0].get("parameters", 0))] * FULL["steps"]
-    if not speeds:
-        return ""
+            fastest[size] = min(fastest.get(size, float("inf")), _step_s(e))
+    total = full_mode_seconds(results, lambda r: min(_eval_s(e) for e in r.runs),
+                              lambda r: fastest[int(r.runs[0].get("parameters", 0))])
     return (f"Training speed varied {min(speeds):.2f}–{max(speeds):.2f} s/step with what else shared the two cores. "
             f"At each model size's fastest measured speed, the full mode takes about {total / 3600:.1f} h of compute "
             f"here: about {total / 7200:.1f} h as two processes with a core each (`--variants` splits the rows).")

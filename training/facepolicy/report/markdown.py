@@ -191,8 +191,8 @@ def _budget_caveat(ctx: Context, results: dict) -> list[str]:
     steps = int(np.mean([e["train_steps"] for e in shipped.runs]))
     scale = shipped.runs[0].get("noise_scale")
     sampled = f"; it is sampled as shipped, starting noise × {scale:g}, the variants at × 1" if scale not in (None, 1.0) else ""
-    return [f"- **Budget**: {ctx.steps} steps is {ctx.steps / steps:.0%} of the shipped model's {steps} (the same "
-            "recipe run for 75 minutes), which is what fits every variant and seed into the report's 2.5-hour "
+    return [f"- **Budget**: {ctx.steps} steps is {ctx.steps / steps:.0%} of the shipped model's {steps}, "
+            "which is what fits every variant and seed into the report's 2.5-hour "
             "budget. The verdicts are about models trained this briefly; the shipped row shows what the full "
             f"model reaches with the longer budget{sampled}."]
 
