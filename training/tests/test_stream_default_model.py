@@ -60,7 +60,7 @@ def test_minute_of_speech_then_silence_returns_to_rest(tmp_path):
     # ... without drifting: the last 20 s look like the first 20 s.
     assert away[(lead + talk - 20) * fps:(lead + talk) * fps].mean() < 1.3 * away[lead * fps:(lead + 20) * fps].mean()
     # In silence and in hiss the lips go back towards the resting pose and nearly stop moving.
-    # (Measured for the shipped model: speech p50 3.7 mm away / p95 3.2 mm per frame; silence
+    # (Measured for the first release of the shipped model: speech p50 3.7 mm away / p95 3.2 mm per frame; silence
     # 1.8 mm / 0.5 mm: a small residual wander, see docs/results.md.)
     for part in (silent, hiss):
         assert np.percentile(away[part], 50) < 0.6 * np.percentile(away[speaking], 50)

@@ -20,8 +20,6 @@ THEMES = re.compile(r"^(egypt|moon|pizzeria|tv)_")
 SPELLING = {"palmtree": "palm tree", "fallingstar": "falling star", "moonwalker": "moon walker", "ufo": "u f o",
             "sphynx": "sphinx", "broccolli": "broccoli"}
 SAMPLE_RATE = 16000
-# The checkout's shipped model, whose template head the reference faces are built on unless the
-# caller names another (a model folder or a template folder: both hold template.glb + regions.json).
 
 
 def word_of(stem: str) -> str:

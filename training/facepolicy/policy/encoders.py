@@ -2,7 +2,6 @@
 the GRU that fuses them into the observation the denoiser is conditioned on."""
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 import torch.nn as nn

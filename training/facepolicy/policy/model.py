@@ -119,7 +119,8 @@ class FacePolicy(nn.Module):
             class_weight = None
             if cfg.viseme_balance > 0:
                 counts = torch.bincount(labels[labels >= 0], minlength=cfg.n_visemes).float()
-                class_weight = torch.where(counts > 0, counts.clamp(min=1) ** -cfg.viseme_balance, torch.zeros_like(counts))
+                # Absent classes are never a target, so their (clamped) weight is never read.
+                class_weight = counts.clamp(min=1) ** -cfg.viseme_balance
             # With class weights the mean is over the weights of the labelled frames: a weighted average.
             out["viseme"] = F.cross_entropy(logits.reshape(-1, cfg.n_visemes), labels, weight=class_weight,
                                             ignore_index=-1)
