@@ -59,6 +59,8 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
     const nFrames = loop.framesForSamples(audio.length);
     expect(nFrames).toBe(s.n_frames);
     const frames: Float32Array[] = [template];
+    const expected = golden.f32(s.frames);
+    const frameSize = manifest.vertex_count * 3;
     const tol = golden.index.tolerance;
     for (const [k, st] of s.steps.entries()) {
       expect(loop.c).toBe(st.c);
@@ -73,11 +75,14 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
       // The DDIM sample is only stable to ~1e-3 between backends (the first step divides by
       // sqrt(alpha-bar_{T-1}) ~ 5e-4); the frames made from it are held to the tight tolerance.
       expect(maxAbs(rec!.actions, golden.f32(st.actions as string)), `step ${k} actions`).toBeLessThan(1e-2);
-      expect(maxAbs(rec!.frames, golden.f32(st.frames as string)), `step ${k} frames`).toBeLessThan(tol.stream_frames_m);
+      // Step k emits x^{c+1} .. x^{c+n_act}: the run's frames from 1 + k n_act on (the last step is cut).
+      const first = 1 + k * manifest.windows.n_act;
+      const emitted = expected.subarray(first * frameSize, Math.min(first + manifest.windows.n_act, s.n_frames) * frameSize);
+      expect(emitted.length, `step ${k} emits frames`).toBeGreaterThan(0);
+      expect(maxAbs(rec!.frames.subarray(0, emitted.length), emitted), `step ${k} frames`).toBeLessThan(tol.stream_frames_m);
     }
     const all = new Float32Array(frames.reduce((n, f) => n + f.length, 0));
     frames.reduce((o, f) => (all.set(f, o), o + f.length), 0);
-    const expected = golden.f32(s.frames);
     expect(maxAbs(all.subarray(0, expected.length), expected)).toBeLessThan(tol.stream_frames_m);
     expect(loop.clampedActions).toBe(s.clamped_actions);
   });

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 from facepolicy.datasets import DatasetError, FaceDataset, Sequence, augment, open_dataset
-from facepolicy.datasets.augment import AugmentConfig, change_speed
+from facepolicy.datasets.augment import AugmentConfig, change_speed, pad_with_silence
 from facepolicy.datasets.restricted_pickle import RefusedPickle, load_pickle
 
 VOCA_TRAIN, VOCA_VAL, VOCA_TEST = "FaceTalk_170728_03272_TA", "FaceTalk_170811_03275_TA", "FaceTalk_170809_00138_TA"
@@ -199,6 +199,36 @@ def test_augment_is_deterministic_finite_and_keeps_audio_and_face_in_step():
     noise = loud.audio - s.audio
     snr = 10 * np.log10(np.mean(s.audio ** 2) / np.mean(noise ** 2))
     assert 8.0 < snr < 12.0
+
+
+def test_silence_padding_rests_the_face_in_silence_and_keeps_speech_in_step():
+    s = _sequence()
+    rest = np.full(s.vertices.shape[1:], -0.01, np.float32)
+    sides = set()
+    for k in range(12):
+        p = pad_with_silence(s, np.random.default_rng(k), rest, seconds_range=(0.5, 1.0))
+        # The original phones start with "a"; a leading pad puts a silence phone before it.
+        lead_s = p.phones[0][1] if p.phones[0][2] == "" else 0.0
+        lead, lead_frames = int(round(lead_s * 16000)), int(round(lead_s * 30))
+        trail_frames = len(p.vertices) - len(s.vertices) - lead_frames
+        sides.add((lead_frames > 0, trail_frames > 0))
+        assert abs(len(p.audio) / 16000 * 30 - len(p.vertices)) < 1.0
+        # The speech and its face are untouched, shifted by the same lead.
+        np.testing.assert_array_equal(p.audio[lead:lead + len(s.audio)], s.audio)
+        np.testing.assert_array_equal(p.vertices[lead_frames:lead_frames + len(s.vertices)], s.vertices)
+        assert not p.audio[:lead].any() and not p.audio[lead + len(s.audio):].any()
+        assert p.phones[1 if lead_frames else 0] == (pytest.approx(lead_s), pytest.approx(lead_s + 1.0), "a")
+        assert not p.viseme_ids[:lead_frames].any() and not p.viseme_ids[lead_frames + len(s.vertices):].any()
+        # Half a second from the speech the face is at rest; next to it, it is the speech's edge frame.
+        if lead_frames:
+            np.testing.assert_allclose(p.vertices[0], rest)
+            assert np.abs(p.vertices[lead_frames - 1] - s.vertices[0]).max() < np.abs(rest - s.vertices[0]).max() / 2
+        if trail_frames:
+            np.testing.assert_allclose(p.vertices[-1], rest)
+            assert np.abs(np.diff(p.vertices[-trail_frames - 1:], axis=0)).max() < np.abs(rest - s.vertices[-1]).max() / 2
+    assert sides == {(True, False), (False, True), (True, True)}
+    with pytest.raises(ValueError, match="rest pose"):
+        pad_with_silence(s, np.random.default_rng(0), rest[:3])
 
 
 def test_generated_corpus_loads_through_the_interface(tmp_path):

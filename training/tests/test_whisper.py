@@ -182,10 +182,10 @@ def test_first_block_matches_a_numpy_reference(encoder):
 
 # --- behind the boundary --------------------------------------------------------------------------
 
-def policy(frozen=True):
+def policy(frozen=True, **config):
     from facepolicy.policy.model import FacePolicy
 
-    cfg = ModelConfig(audio_encoder="whisper", whisper_frozen=frozen, **SMALL)
+    cfg = ModelConfig(audio_encoder="whisper", whisper_frozen=frozen, **SMALL, **config)
     return FacePolicy(cfg, np.random.default_rng(0).standard_normal((40, 3)).astype(np.float32) * 0.05)
 
 
@@ -219,6 +219,23 @@ def test_frozen_whisper_stays_put_while_the_projection_trains():
     one_step(model)
     assert all(torch.equal(whisper_before[k], v) for k, v in model.audio_encoder.whisper.state_dict().items())
     assert not torch.equal(proj_before, model.audio_encoder.proj.weight)
+
+
+@needs_weights
+def test_int8_whisper_trains_on_the_int8_weights_it_exports():
+    from facepolicy.policy.int8_weights import int8_grid
+
+    plain, int8 = policy(frozen=True), policy(frozen=True, whisper_int8=True)
+    for m in (plain, int8):
+        m.eval()
+    w = int8.audio_encoder.whisper.blocks[1].fc1.weight.detach().numpy()
+    assert int8_grid(w, 0) is not None
+    assert int8_grid(plain.audio_encoder.whisper.blocks[1].fc1.weight.detach().numpy(), 0) is None
+    # Close to the pretrained features, not equal to them: what the policy learns from changes a little.
+    x = torch.from_numpy(speech_window()[None])
+    with torch.no_grad():
+        a, b = plain.audio_encoder.whisper(x), int8.audio_encoder.whisper(x)
+    assert 0.0 < float((a - b).norm() / a.norm()) < 0.1
 
 
 @needs_weights

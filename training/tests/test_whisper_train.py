@@ -57,3 +57,14 @@ def test_whisper_model_trains_exports_and_replays(template, tmp_path):
     np.testing.assert_allclose(result.frames, tensor(index["stream"]["frames"]), atol=1e-6)
     feats = tensor(index["cases"]["audio_encoder"]["outputs"]["audio_features"])
     assert feats.shape == (1, model.cfg.horizon, SMALL["audio_dim"]) and np.abs(feats).max() > 1e-3
+    # Whisper's 18 weight matrices are stored as int8, and the graph still computes what the
+    # (rounded) PyTorch model computed: the golden features are PyTorch's.
+    import onnx
+    import onnxruntime as ort
+
+    graph = onnx.load(str(folder / "audio_encoder.onnx")).graph
+    assert sum(i.data_type == onnx.TensorProto.INT8 for i in graph.initializer) == 2 + 4 * 4
+    assert (folder / "audio_encoder.onnx").stat().st_size < 9e6
+    session = ort.InferenceSession(str(folder / "audio_encoder.onnx"), providers=["CPUExecutionProvider"])
+    audio = tensor(index["cases"]["audio_encoder"]["inputs"]["audio"])
+    np.testing.assert_allclose(session.run(None, {"audio": audio})[0], feats, atol=1e-4)

@@ -88,6 +88,44 @@ def add_noise(audio: np.ndarray, rng: np.random.Generator, snr_db: float) -> np.
     return (audio + noise).astype(np.float32)
 
 
+def pad_with_silence(seq: Sequence, rng: np.random.Generator, rest: np.ndarray,
+                     seconds_range: tuple[float, float] = (0.2, 1.5), settle_s: float = 0.2,
+                     sample_rate: int = 16000, fps: float = 30.0) -> Sequence:
+    """Silence before the speech, after it, or both, with the face at `rest` there, easing to the
+    sequence's first frame (and from its last) over `settle_s`.
+
+    The generated corpus cuts its clips within a few milliseconds of the speech and its faces start
+    and end mid-word, so without this a model never sees a long silence and, in silence or in a quiet
+    room's noise, does not learn to bring the lips back to rest. Noise added afterwards by `augment`
+    lands on the silence too: noise alone, face at rest."""
+    if seq.audio.size == 0 or seq.vertices.shape[0] == 0:
+        raise ValueError(f"sequence {seq.id}: empty audio or face cannot be padded")
+    if rest.shape != seq.vertices.shape[1:]:
+        raise ValueError(f"sequence {seq.id}: rest pose {rest.shape} does not match its vertices {seq.vertices.shape[1:]}")
+    side = int(rng.integers(3))  # 0: before, 1: after, 2: both
+    frames = [int(round(rng.uniform(*seconds_range) * fps)) if pick else 0 for pick in (side != 1, side != 0)]
+    samples = [int(round(n * sample_rate / fps)) for n in frames]
+
+    def eased(n: int, edge: np.ndarray, towards_speech: bool) -> np.ndarray:
+        # Seconds between each padded frame and the speech; a raised cosine from the edge frame to rest.
+        gap = (np.arange(n, 0, -1) if towards_speech else np.arange(1, n + 1)) / fps
+        w = 0.5 * (1 + np.cos(np.pi * np.minimum(gap / settle_s, 1.0)))
+        return (rest + w[:, None, None] * (edge - rest)).astype(np.float32)
+
+    vertices = np.concatenate([eased(frames[0], seq.vertices[0], True), seq.vertices,
+                               eased(frames[1], seq.vertices[-1], False)])
+    audio = np.concatenate([np.zeros(samples[0], np.float32), seq.audio.astype(np.float32),
+                            np.zeros(samples[1], np.float32)])
+    visemes = None if seq.viseme_ids is None else np.concatenate(
+        [np.zeros(frames[0], seq.viseme_ids.dtype), seq.viseme_ids, np.zeros(frames[1], seq.viseme_ids.dtype)])
+    phones = None
+    if seq.phones is not None:
+        lead, end = samples[0] / sample_rate, len(audio) / sample_rate
+        phones = [(s + lead, e + lead, p) for s, e, p in seq.phones]
+        phones = ([(0.0, lead, "")] if samples[0] else []) + phones + ([(end - samples[1] / sample_rate, end, "")] if samples[1] else [])
+    return replace(seq, audio=audio, vertices=vertices, phones=phones, viseme_ids=visemes)
+
+
 def augment(seq: Sequence, rng: np.random.Generator, config: AugmentConfig = AugmentConfig()) -> Sequence:
     """Random microphone/room conditions, drawn from `rng` (deterministic for a seeded generator)."""
     if seq.audio.size == 0:

@@ -152,6 +152,10 @@ class WhisperAudioEncoder(nn.Module):
         from .whisper import FRAME_STRIDE, WIDTH, WhisperEncoder
 
         self.whisper = WhisperEncoder(cfg.audio_window).load_ctranslate2()
+        if cfg.whisper_int8:
+            from .int8_weights import round_weights_to_int8
+
+            round_weights_to_int8(self.whisper)
         self.frozen = cfg.whisper_frozen
         if self.frozen:
             self.whisper.requires_grad_(False)

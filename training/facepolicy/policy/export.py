@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="standard deviation of DDIM's starting sample written to the manifest (default 1)")
     p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--whisper-weights", choices=("int8", "float16"), default="int8",
+                   help="storage of a Whisper audio encoder's pretrained weights (int8: 4x smaller than float32; "
+                        "the model is rounded to the same values, so the golden vectors still hold)")
     p.add_argument("--training-info", default=None, help="JSON file with training details to embed in the manifest")
 
 
@@ -78,7 +81,7 @@ def run(args) -> int:
         golden_audio = read_audio(args.golden_audio, model.cfg.sample_rate)[: int(GOLDEN_STREAM_SECONDS * model.cfg.sample_rate)]
     info = json.loads(Path(args.training_info).read_text()) if args.training_info else None
     out = export_model(model, template, args.out, trained=trained, golden_audio=golden_audio,
-                       seed=args.seed, training=info)
+                       seed=args.seed, training=info, whisper_int8=args.whisper_weights == "int8")
     print(f"exported {out}")
     return 0
 
@@ -140,12 +143,14 @@ def graph_specs(cfg) -> dict:
     }
 
 
-def export_graphs(model, folder: Path) -> None:
+def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
     """Writes the three graphs; their large weights are stored as float16 (see half_weights),
-    which requires the model's parameters to be rounded to float16 already (export_model does)."""
+    which requires the model's parameters to be rounded to float16 already (export_model does),
+    and with `int8_audio` the audio encoder's int8-grid weights as int8 (see int8_weights)."""
     import torch
 
     from .half_weights import store_initializers_as_half
+    from .int8_weights import store_initializers_as_int8
 
     cfg = model.cfg
     audio_g, perc_g, den_g = _graph_modules(model)
@@ -164,6 +169,8 @@ def export_graphs(model, folder: Path) -> None:
         with torch.no_grad():
             torch.onnx.export(module, inputs, str(folder / spec["file"]), dynamo=False, opset_version=OPSET,
                               input_names=names_in, output_names=names_out, dynamic_axes=dyn, do_constant_folding=True)
+        if int8_audio and name == "audio_encoder":
+            store_initializers_as_int8(folder / spec["file"])
         store_initializers_as_half(folder / spec["file"])
 
 
@@ -240,6 +247,8 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     }
 
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
+    # Each step's emitted frames are not stored apart: they are slices of stream/frames, and the
+    # model folder has a size budget.
     runtime = OnnxRuntime.from_graphs(folder, cfg, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
@@ -254,7 +263,6 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
             "observation": g.add(f"stream/step{i}/observation", s["observation"]),
             "noise": g.add(f"stream/step{i}/noise", s["noise"]),
             "actions": g.add(f"stream/step{i}/actions", s["actions"]),
-            "frames": g.add(f"stream/step{i}/frames", s["frames"]),
         })
     stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
               "ddim_steps": cfg.inference_steps, "noise_scale": cfg.noise_scale, "steps": steps, "frames": g.add("stream/frames", result.frames),
@@ -322,9 +330,11 @@ def build_manifest(model, template, folder: Path, trained: bool, golden: dict, t
 
 
 def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
-                 seed: int = 0, training: dict | None = None) -> Path:
-    """Exports `model` (whose large parameters are rounded to float16 in place) to the folder `out`."""
+                 seed: int = 0, training: dict | None = None, whisper_int8: bool = True) -> Path:
+    """Exports `model` (whose large parameters are rounded to float16 in place, and a Whisper
+    encoder's pretrained weights to int8 with `whisper_int8`) to the folder `out`."""
     from .half_weights import round_parameters_to_half
+    from .int8_weights import round_weights_to_int8
 
     out = Path(out)
     if not np.allclose(model.template.numpy(), template.neutral, atol=1e-7):
@@ -349,7 +359,10 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
         # streaming run all describe the same float16-representable weights.
         round_parameters_to_half(model)
-        export_graphs(model, tmp)
+        int8_audio = whisper_int8 and model.cfg.audio_encoder == "whisper"
+        if int8_audio:  # after the float16 rounding, which would move weights off the int8 grid
+            round_weights_to_int8(model.audio_encoder.whisper)
+        export_graphs(model, tmp, int8_audio)
         golden = write_golden(model, tmp, seed, golden_audio)
         manifest = build_manifest(model, template, tmp, trained, golden, training)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")

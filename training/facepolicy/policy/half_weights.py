@@ -32,6 +32,38 @@ def round_parameters_to_half(module, min_elements: int = MIN_ELEMENTS) -> int:
     return count
 
 
+def rewrite_initializers(path: str | Path, convert) -> int:
+    """Rewrite the ONNX file at `path`, offering every initializer to `convert(init)`, which returns
+    None to keep it or (new initializers, nodes) where the nodes compute a tensor of the old
+    initializer's name from the new ones. Checked, then saved through a temporary file. Returns
+    how many initializers were replaced."""
+    import onnx
+
+    path = Path(path)
+    model = onnx.load(str(path))
+    graph = model.graph
+    kept, producers, replaced = [], [], 0
+    for init in graph.initializer:
+        conversion = convert(init)
+        if conversion is None:
+            kept.append(init)
+        else:
+            kept += conversion[0]
+            producers += conversion[1]
+            replaced += 1
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    # The new producers first, so that the node list stays topologically sorted.
+    nodes = list(graph.node)
+    del graph.node[:]
+    graph.node.extend(producers + nodes)
+    onnx.checker.check_model(model)
+    tmp = path.with_name(path.name + ".tmp")
+    onnx.save(model, str(tmp))
+    tmp.replace(path)
+    return replaced
+
+
 def store_initializers_as_half(path: str | Path, min_elements: int = MIN_ELEMENTS) -> int:
     """Rewrite the ONNX file at `path` so that float32 initializers with at least `min_elements`
     values are stored as float16, provided float16 holds them exactly; any other initializer is
@@ -39,39 +71,19 @@ def store_initializers_as_half(path: str | Path, min_elements: int = MIN_ELEMENT
     import onnx
     from onnx import helper, numpy_helper
 
-    path = Path(path)
-    model = onnx.load(str(path))
-    graph = model.graph
-    casts = []
-    kept = []
-    converted = 0
-    for init in graph.initializer:
+    def convert(init):
         if init.data_type != onnx.TensorProto.FLOAT:
-            kept.append(init)
-            continue
+            return None
         values = numpy_helper.to_array(init)
         if values.size < min_elements:
-            kept.append(init)
-            continue
+            return None
         half = values.astype(np.float16)
         if not np.array_equal(half.astype(np.float32), values):
-            # Buffers that were never rounded (the log-mel DFT basis) and tensors the exporter
-            # folded stay float32: converting them would change the graph's numbers.
-            kept.append(init)
-            continue
+            # Buffers that were never rounded (the log-mel DFT basis), tensors the exporter folded
+            # and int8-grid weights stay float32: converting them would change the graph's numbers.
+            return None
         half_name = init.name + "__f16"
-        kept.append(numpy_helper.from_array(half, half_name))
-        casts.append(helper.make_node("Cast", [half_name], [init.name], to=onnx.TensorProto.FLOAT,
-                                      name=init.name + "__cast"))
-        converted += 1
-    del graph.initializer[:]
-    graph.initializer.extend(kept)
-    # Casts first so that the node list stays topologically sorted.
-    nodes = list(graph.node)
-    del graph.node[:]
-    graph.node.extend(casts + nodes)
-    onnx.checker.check_model(model)
-    tmp = path.with_name(path.name + ".tmp")
-    onnx.save(model, str(tmp))
-    tmp.replace(path)
-    return converted
+        cast = helper.make_node("Cast", [half_name], [init.name], to=onnx.TensorProto.FLOAT, name=init.name + "__cast")
+        return [numpy_helper.from_array(half, half_name)], [cast]
+
+    return rewrite_initializers(path, convert)

@@ -39,6 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ema-decay", type=float, default=0.999)
     p.add_argument("--viseme-weight", type=float, default=0.5, help="weight of the auxiliary viseme loss (0 = off)")
     p.add_argument("--augment", type=float, default=0.8, help="probability that a drawn sequence is augmented")
+    p.add_argument("--silence-pad", type=float, default=0.0,
+                   help="probability that a drawn sequence gets 0.2-1.5 s of silence before and/or after it, "
+                        "the face at rest there (teaches rest in silence and noise; 0 = off)")
     p.add_argument("--state-noise", type=float, default=0.2,
                    help="perturb observed states by up to this fraction of another example's offset")
     p.add_argument("--pool", type=int, default=96, help="sequences held in memory for drawing windows")
@@ -80,7 +83,7 @@ def train(ds, args) -> int:
     import torch.distributed as dist
     from tqdm import tqdm
 
-    from ..datasets import augment
+    from ..datasets import augment, pad_with_silence
     from .batches import SequencePool
     from .checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
     from .config import ModelConfig
@@ -151,6 +154,8 @@ def train(ds, args) -> int:
     # --- data: a background thread keeps a queue of ready batches ---------------------------------
     def load(seq_id, r):
         seq = ds[seq_id]
+        if args.silence_pad > 0 and r.random() < args.silence_pad:  # no draw when off: old recipes replay exactly
+            seq = pad_with_silence(seq, r, ds.template, sample_rate=ds.sample_rate, fps=ds.fps)
         return augment(seq, r) if r.random() < args.augment else seq
 
     pool = SequencePool(load, train_ids, args.pool, rng)
