@@ -30,7 +30,7 @@ def test_whisper_model_trains_exports_and_replays(template, tmp_path):
 
     ds = SyntheticDataset(template, n_train=4, n_val=2, n_test=1)
     out = tmp_path / "run"
-    assert T.train(ds, make_args(tmp_path, out, steps=6, config={"audio_encoder": "whisper"})) == 0
+    assert T.train(ds, make_args(tmp_path, out, steps=6, config={"audio_encoder": "whisper", "whisper_int8": True})) == 0
     state = read_checkpoint(out / "last.pt")
     assert state["config"]["audio_encoder"] == "whisper" and state["step"] == 6
     with pytest.raises(CheckpointError, match="audio_encoder: 'whisper' != 'scratch'"):
@@ -38,10 +38,13 @@ def test_whisper_model_trains_exports_and_replays(template, tmp_path):
                      ModelConfig.from_dict({**state["config"], "audio_encoder": "scratch"}))
 
     model = load_model(out / "last.pt")
-    # Frozen: the checkpoint's Whisper weights are still the pretrained ones.
+    # Frozen: the checkpoint's Whisper weights are still the pretrained ones (on their int8 grid).
     from facepolicy.policy.whisper import WhisperEncoder
 
+    from facepolicy.policy.int8_weights import round_weights_to_int8
+
     fresh = WhisperEncoder(model.cfg.audio_window).load_ctranslate2()
+    round_weights_to_int8(fresh)
     assert torch.equal(fresh.blocks[2].qkv.weight, model.audio_encoder.whisper.blocks[2].qkv.weight)
 
     folder = export_model(model, template, tmp_path / "models" / "whisper", trained=True)

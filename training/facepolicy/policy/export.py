@@ -35,9 +35,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="standard deviation of DDIM's starting sample written to the manifest (default 1)")
     p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--whisper-weights", choices=("int8", "float16"), default="int8",
-                   help="storage of a Whisper audio encoder's pretrained weights (int8: 4x smaller than float32; "
-                        "the model is rounded to the same values, so the golden vectors still hold)")
     p.add_argument("--training-info", default=None, help="JSON file with training details to embed in the manifest")
 
 
@@ -81,7 +78,7 @@ def run(args) -> int:
         golden_audio = read_audio(args.golden_audio, model.cfg.sample_rate)[: int(GOLDEN_STREAM_SECONDS * model.cfg.sample_rate)]
     info = json.loads(Path(args.training_info).read_text()) if args.training_info else None
     out = export_model(model, template, args.out, trained=trained, golden_audio=golden_audio,
-                       seed=args.seed, training=info, whisper_int8=args.whisper_weights == "int8")
+                       seed=args.seed, training=info)
     print(f"exported {out}")
     return 0
 
@@ -149,7 +146,7 @@ def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
     and with `int8_audio` the audio encoder's int8-grid weights as int8 (see int8_weights)."""
     import torch
 
-    from .half_weights import store_initializers_as_half
+    from .half_weights import MIN_ELEMENTS, store_initializers_as_half
     from .int8_weights import store_initializers_as_int8
 
     cfg = model.cfg
@@ -170,7 +167,11 @@ def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
             torch.onnx.export(module, inputs, str(folder / spec["file"]), dynamo=False, opset_version=OPSET,
                               input_names=names_in, output_names=names_out, dynamic_axes=dyn, do_constant_folding=True)
         if int8_audio and name == "audio_encoder":
-            store_initializers_as_int8(folder / spec["file"])
+            expected = sum(p.dim() >= 2 and p.numel() >= MIN_ELEMENTS for p in model.audio_encoder.whisper.parameters())
+            found = store_initializers_as_int8(folder / spec["file"])
+            if found != expected:  # a weight off its grid would otherwise ship in float32, silently
+                raise ValueError(f"{spec['file']}: {found} of Whisper's {expected} weight matrices lie on an int8 grid; "
+                                 "was the model built with whisper_int8 and its checkpoint's weights left as trained?")
         store_initializers_as_half(folder / spec["file"])
 
 
@@ -330,11 +331,10 @@ def build_manifest(model, template, folder: Path, trained: bool, golden: dict, t
 
 
 def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
-                 seed: int = 0, training: dict | None = None, whisper_int8: bool = True) -> Path:
-    """Exports `model` (whose large parameters are rounded to float16 in place, and a Whisper
-    encoder's pretrained weights to int8 with `whisper_int8`) to the folder `out`."""
+                 seed: int = 0, training: dict | None = None) -> Path:
+    """Exports `model` (whose large parameters are rounded to float16 in place, except a Whisper
+    encoder's that it was trained with on an int8 grid, `whisper_int8`) to the folder `out`."""
     from .half_weights import round_parameters_to_half
-    from .int8_weights import round_weights_to_int8
 
     out = Path(out)
     if not np.allclose(model.template.numpy(), template.neutral, atol=1e-7):
@@ -358,10 +358,12 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
                 shutil.copyfile(out / keep, tmp / keep)
         # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
         # streaming run all describe the same float16-representable weights.
+        int8_audio = model.cfg.audio_encoder == "whisper" and model.cfg.whisper_int8
+        # The int8-grid weights are stored as they are (float16 rounding would move them off the grid).
+        int8_weights = {k: v.clone() for k, v in model.audio_encoder.whisper.state_dict().items()} if int8_audio else None
         round_parameters_to_half(model)
-        int8_audio = whisper_int8 and model.cfg.audio_encoder == "whisper"
-        if int8_audio:  # after the float16 rounding, which would move weights off the int8 grid
-            round_weights_to_int8(model.audio_encoder.whisper)
+        if int8_weights is not None:
+            model.audio_encoder.whisper.load_state_dict(int8_weights)
         export_graphs(model, tmp, int8_audio)
         golden = write_golden(model, tmp, seed, golden_audio)
         manifest = build_manifest(model, template, tmp, trained, golden, training)
