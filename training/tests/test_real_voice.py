@@ -105,7 +105,8 @@ def test_check_runs_end_to_end_on_real_words_with_the_shipped_model(tmp_path):
     figure = tmp_path / "gap.png"
     r = rv.real_voice_check(MODEL, only=WORDS_UNDER_TEST, conditions=["silence", "pink -35 dBFS"], figure=figure)
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert r["kind"] == "onnx" and r["words"] == 3 and r["steps"] == 2
+    steps = json.loads((MODEL / "manifest.json").read_text())["scheduler"]["default_steps"]
+    assert r["kind"] == "onnx" and r["words"] == 3 and r["steps"] == steps
     res = r["results"]
     assert set(res) == {"model", "heuristic", "static", "reference"}
     for m in ("model", "heuristic", "static"):

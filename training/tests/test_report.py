@@ -102,3 +102,18 @@ def test_a_run_folder_of_other_settings_is_refused(report):
     root, runs, out, cfg = report
     with pytest.raises(RunMismatch, match=r"steps: 2 -> 3"):
         main(argv(root, runs, out, cfg, steps=3) + ["--variants", "full"])
+
+
+def test_the_shipped_row_is_sampled_as_the_shipped_manifest_samples(report):
+    from facepolicy.policy.package import read_manifest
+    from facepolicy.template import SHIPPED_TEMPLATE
+
+    tiny, runs, out, cfg = report
+    scheduler = read_manifest(SHIPPED_TEMPLATE)["scheduler"]
+    checkpoint = runs / "full-s0" / "last.pt"
+    assert main(argv(tiny, runs, out, cfg) + ["--variants", "static", "--shipped", str(checkpoint)]) == 0
+    row = table_rows((out / "quality.md").read_text())
+    label = next(k for k in row if k.startswith("shipped default model"))
+    assert f"K = {scheduler['default_steps']}" in label and f"s = {scheduler['initial_noise_scale']:g}" in label
+    info = json.loads(next(runs.glob("shipped*/eval.json")).read_text())
+    assert json.dumps(info).count(f'"ddim_steps": {scheduler["default_steps"]}') >= 1

@@ -49,7 +49,10 @@ def test_minute_of_speech_then_silence_returns_to_rest(tmp_path):
     assert res.clamped_actions == 0 and np.all(np.isfinite(res.frames))
     lip = np.asarray(json.loads((MODEL / "manifest.json").read_text())["regions"]["lip"])
     f = res.frames[:, lip]
-    rest = f[lead * fps - 1]  # the pose the model holds before any speech
+    # The pose the model holds before any speech, 1 s before it: the model hears 0.42 s ahead
+    # (audio_right plus the executed frames' place in the horizon), so the last frames before the
+    # speech already open towards it, as a face does.
+    rest = f[(lead - 1) * fps]
     motion = np.abs(np.diff(f, axis=0)).max(axis=(1, 2))  # per-frame movement of the fastest lip vertex
     away = np.abs(f - rest).max(axis=(1, 2))  # distance of the lips from that resting pose
     speaking = slice(lead * fps, (lead + talk) * fps)
@@ -61,7 +64,8 @@ def test_minute_of_speech_then_silence_returns_to_rest(tmp_path):
     assert away[(lead + talk - 20) * fps:(lead + talk) * fps].mean() < 1.3 * away[lead * fps:(lead + 20) * fps].mean()
     # In silence and in hiss the lips go back towards the resting pose and nearly stop moving.
     # (Measured for the first release of the shipped model: speech p50 3.7 mm away / p95 3.2 mm per frame; silence
-    # 1.8 mm / 0.5 mm: a small residual wander, see docs/results.md.)
+    # 1.8 mm / 0.5 mm: a small residual wander, see docs/results.md. The third release, trained with
+    # silence padding, holds the lips 0.7 mm from the template in the silence and 1.0 mm in the hiss.)
     for part in (silent, hiss):
         assert np.percentile(away[part], 50) < 0.6 * np.percentile(away[speaking], 50)
         assert away[part].max() < 0.5 * np.percentile(away[speaking], 95)

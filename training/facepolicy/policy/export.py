@@ -350,8 +350,11 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         if model.cfg.audio_encoder == "whisper":  # its weights come with their own licence notice
             from .whisper import NOTICE
 
-            with open(tmp / "NOTICE", "a") as f:
-                f.write(NOTICE)
+            notice = tmp / "NOTICE"
+            # Re-exporting into models/default copies a NOTICE that already carries it.
+            if NOTICE.strip() not in (notice.read_text() if notice.is_file() else ""):
+                with open(notice, "a") as f:
+                    f.write(NOTICE)
         # Keep hand-written docs that live beside an existing export (TRAINING.md, config.json).
         for keep in ("TRAINING.md", "config.json", "README.md"):
             if (out / keep).is_file():

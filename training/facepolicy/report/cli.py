@@ -74,6 +74,14 @@ def shipped_noise_scale(given: float | None) -> float:
     return float(read_manifest(SHIPPED_TEMPLATE)["scheduler"].get("initial_noise_scale", 1.0))
 
 
+def shipped_steps() -> int:
+    """The shipped models/default manifest's default DDIM step count."""
+    from ..policy.package import read_manifest
+    from ..template import SHIPPED_TEMPLATE
+
+    return int(read_manifest(SHIPPED_TEMPLATE)["scheduler"]["default_steps"])
+
+
 def command_line(args, plan) -> str:
     parts = ["facepolicy report"] + (["--quick"] if args.quick else [])
     parts += [f"--data {plan.data}", f"--runs {plan.runs}", f"--out {args.out}", f"--seed {plan.seed}"]
@@ -109,7 +117,7 @@ def run(args) -> int:
     variants = all_variants(protocol["longest_test_frames"], plan.seeds)
     chosen = list(select(variants, args.variants))
     if args.shipped:
-        variants.append(shipped_variant(args.shipped, shipped_noise_scale(args.shipped_noise_scale)))
+        variants.append(shipped_variant(args.shipped, shipped_noise_scale(args.shipped_noise_scale), shipped_steps()))
         chosen.append(variants[-1])
     for v in chosen:
         for run_seed, name in enumerate(v.run_names()):

@@ -210,6 +210,8 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
         stamp = f"{last.stat().st_size}:{last.stat().st_mtime_ns}"
         if variant.noise_scale is not None:
             stamp += f":noise {variant.noise_scale:g}"
+        if variant.ddim_steps is not None:
+            stamp += f":steps {variant.ddim_steps}"
     if eval_file.is_file():
         cached = json.loads(eval_file.read_text())
         if cached.get("protocol") == protocol_id and cached.get("checkpoint") == stamp:
@@ -281,7 +283,7 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
     if not np.allclose(model.template.numpy(), tmpl, atol=1e-6):
         raise SystemExit(f"{path}: the model's template is not the dataset's; metrics would be meaningless")
     rt = TorchRuntime(model)
-    k = plan.ddim_steps or model.cfg.inference_steps
+    k = plan.ddim_steps or variant.ddim_steps or model.cfg.inference_steps
     seed = plan.seed + run_seed
 
     def predict(seq, i):
