@@ -63,23 +63,17 @@ def make_plan(args):
                                                   (FULL["steps"], FULL["eval_sequences"]) else "custom"))
 
 
-def shipped_noise_scale(given: float | None) -> float:
-    if given is not None:
-        if not 0.0 < given <= 1.0:
-            raise SystemExit(f"--shipped-noise-scale must be in (0, 1], got {given:g}")
-        return given
+def shipped_sampling(given_noise_scale: float | None) -> tuple[float, int]:
+    """(starting-noise scale, DDIM steps) of the shipped models/default manifest, which is how the
+    browser samples the shipped model; `given_noise_scale` (--shipped-noise-scale) replaces the first."""
+    if given_noise_scale is not None and not 0.0 < given_noise_scale <= 1.0:
+        raise SystemExit(f"--shipped-noise-scale must be in (0, 1], got {given_noise_scale:g}")
     from ..policy.package import read_manifest
     from ..template import SHIPPED_TEMPLATE
 
-    return float(read_manifest(SHIPPED_TEMPLATE)["scheduler"].get("initial_noise_scale", 1.0))
-
-
-def shipped_steps() -> int:
-    """The shipped models/default manifest's default DDIM step count."""
-    from ..policy.package import read_manifest
-    from ..template import SHIPPED_TEMPLATE
-
-    return int(read_manifest(SHIPPED_TEMPLATE)["scheduler"]["default_steps"])
+    scheduler = read_manifest(SHIPPED_TEMPLATE)["scheduler"]
+    noise_scale = given_noise_scale if given_noise_scale is not None else float(scheduler.get("initial_noise_scale", 1.0))
+    return noise_scale, int(scheduler["default_steps"])
 
 
 def command_line(args, plan) -> str:
@@ -117,7 +111,7 @@ def run(args) -> int:
     variants = all_variants(protocol["longest_test_frames"], plan.seeds)
     chosen = list(select(variants, args.variants))
     if args.shipped:
-        variants.append(shipped_variant(args.shipped, shipped_noise_scale(args.shipped_noise_scale), shipped_steps()))
+        variants.append(shipped_variant(args.shipped, *shipped_sampling(args.shipped_noise_scale)))
         chosen.append(variants[-1])
     for v in chosen:
         for run_seed, name in enumerate(v.run_names()):
