@@ -146,8 +146,8 @@ def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
     and with `int8_audio` the audio encoder's int8-grid weights as int8 (see int8_weights)."""
     import torch
 
-    from .half_weights import MIN_ELEMENTS, store_initializers_as_half
-    from .int8_weights import store_initializers_as_int8
+    from .half_weights import store_initializers_as_half
+    from .int8_weights import int8_weights, store_initializers_as_int8
 
     cfg = model.cfg
     audio_g, perc_g, den_g = _graph_modules(model)
@@ -167,7 +167,7 @@ def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
             torch.onnx.export(module, inputs, str(folder / spec["file"]), dynamo=False, opset_version=OPSET,
                               input_names=names_in, output_names=names_out, dynamic_axes=dyn, do_constant_folding=True)
         if int8_audio and name == "audio_encoder":
-            expected = sum(p.dim() >= 2 and p.numel() >= MIN_ELEMENTS for p in model.audio_encoder.whisper.parameters())
+            expected = len(int8_weights(model.audio_encoder.whisper))
             found = store_initializers_as_int8(folder / spec["file"])
             if found != expected:  # a weight off its grid would otherwise ship in float32, silently
                 raise ValueError(f"{spec['file']}: {found} of Whisper's {expected} weight matrices lie on an int8 grid; "
@@ -362,11 +362,8 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
         # streaming run all describe the same float16-representable weights.
         int8_audio = model.cfg.audio_encoder == "whisper" and model.cfg.whisper_int8
-        # The int8-grid weights are stored as they are (float16 rounding would move them off the grid).
-        int8_weights = {k: v.clone() for k, v in model.audio_encoder.whisper.state_dict().items()} if int8_audio else None
-        round_parameters_to_half(model)
-        if int8_weights is not None:
-            model.audio_encoder.whisper.load_state_dict(int8_weights)
+        # The int8-grid weights stay as trained: float16 rounding would move them off the grid.
+        round_parameters_to_half(model, keep=model.audio_encoder.whisper if int8_audio else None)
         export_graphs(model, tmp, int8_audio)
         golden = write_golden(model, tmp, seed, golden_audio)
         manifest = build_manifest(model, template, tmp, trained, golden, training)

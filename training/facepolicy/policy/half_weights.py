@@ -18,15 +18,17 @@ import numpy as np
 MIN_ELEMENTS = 4096
 
 
-def round_parameters_to_half(module, min_elements: int = MIN_ELEMENTS) -> int:
+def round_parameters_to_half(module, min_elements: int = MIN_ELEMENTS, keep=None) -> int:
     """Round every floating parameter with at least `min_elements` values to the nearest float16
-    (in place, kept as float32). Returns how many parameters were rounded."""
+    (in place, kept as float32), except those of the submodule `keep` (stored another way).
+    Returns how many parameters were rounded."""
     import torch
 
+    kept = {id(p) for p in keep.parameters()} if keep is not None else set()
     count = 0
     with torch.no_grad():
         for p in module.parameters():
-            if p.dtype == torch.float32 and p.numel() >= min_elements:
+            if p.dtype == torch.float32 and p.numel() >= min_elements and id(p) not in kept:
                 p.copy_(p.half().float())
                 count += 1
     return count

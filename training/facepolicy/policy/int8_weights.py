@@ -20,16 +20,22 @@ from .half_weights import MIN_ELEMENTS, rewrite_initializers
 LEVELS = 127  # symmetric: -127..127, zero point 0
 
 
+def int8_weights(module, min_elements: int = MIN_ELEMENTS) -> list:
+    """The parameters int8 storage applies to: float32 weights with two or more dimensions and at
+    least `min_elements` values (biases and norms stay as they are)."""
+    import torch
+
+    return [p for p in module.parameters() if p.dtype == torch.float32 and p.dim() >= 2 and p.numel() >= min_elements]
+
+
 def round_weights_to_int8(module, min_elements: int = MIN_ELEMENTS) -> int:
-    """Put every floating weight with at least `min_elements` values and two or more dimensions on
-    the int8 grid of its output channels (dim 0), in place. Returns how many were rounded."""
+    """Put every weight of `int8_weights(module)` on the int8 grid of its output channels (dim 0),
+    in place. Returns how many were rounded."""
     import torch
 
     count = 0
     with torch.no_grad():
-        for p in module.parameters():
-            if p.dtype != torch.float32 or p.dim() < 2 or p.numel() < min_elements:
-                continue
+        for p in int8_weights(module, min_elements):
             peak = p.abs().amax(dim=tuple(range(1, p.dim())), keepdim=True)
             scale = torch.where(peak > 0, peak / LEVELS, torch.ones_like(peak))
             p.copy_(torch.round(p / scale).clamp(-LEVELS, LEVELS) * scale)
