@@ -63,8 +63,16 @@ export function serve({ port = 4180, host = '127.0.0.1', isolate = true, csp = C
     ...mounts,
   };
   const server = createServer((req, res) => {
-    const url = decodeURIComponent((req.url ?? '/').split('?')[0]);
     const headers = { 'Content-Security-Policy': csp, 'Cache-Control': 'no-cache', ...(isolate ? ISOLATION : {}) };
+    let url;
+    try {
+      url = decodeURIComponent((req.url ?? '/').split('?')[0]);
+    } catch {
+      // A malformed escape (%E0%A4%A) is the client's error: answer it and keep serving the rest.
+      res.writeHead(400, { ...headers, 'Content-Type': 'text/plain; charset=utf-8' });
+      res.end('bad request: the URL has a malformed percent-escape');
+      return;
+    }
     const prefix = Object.keys(dirs).find((p) => url.startsWith(p));
     let file = prefix ? resolve(dirs[prefix], url.slice(prefix.length)) : '';
     if (file && existsSync(file) && statSync(file).isDirectory()) file = resolve(file, 'index.html');
