@@ -1,0 +1,203 @@
+"""Phone timings for the converted utterances.
+
+English: the corpus's pocketsphinx aligner (`speech/align.py`, words then phones), on the text
+with numbers and keys spelled out. Other languages: the transcript's phones from espeak-ng
+(`phones.transcript_phones`) timed by the project's any-language aligner
+(`facepolicy.aligner.load_aligner()`, `align(audio, sample_rate, phones)`), where it exists.
+
+Results per (aligner, source) are kept in `aligned/<aligner>/<source>.json`; while a source is
+in progress they are appended to `<source>.jsonl.partial` (one complete line per utterance: an
+interrupted run resumes after its last complete line) and renamed when the source is done."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+
+from .convert import converted_dir, load_records, write_text_atomic
+from .sources import Source
+
+ALIGNERS = ("pocketsphinx", "project")
+
+_ONES = "zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen fifteen sixteen " \
+        "seventeen eighteen nineteen".split()
+_TENS = "_ _ twenty thirty forty fifty sixty seventy eighty ninety".split()
+_SYMBOLS = {"#": " pound ", "*": " star ", "%": " percent ", "&": " and ", "@": " at ", "+": " plus "}
+
+
+def english_number(n: int) -> str:
+    if n < 20:
+        return _ONES[n]
+    if n < 100:
+        return _TENS[n // 10] + ("" if n % 10 == 0 else " " + _ONES[n % 10])
+    if n < 1000:
+        return _ONES[n // 100] + " hundred" + ("" if n % 100 == 0 else " " + english_number(n % 100))
+    if n < 1_000_000:
+        return english_number(n // 1000) + " thousand" + ("" if n % 1000 == 0 else " " + english_number(n % 1000))
+    return " ".join(_ONES[int(d)] for d in str(n))
+
+
+def english_words(text: str) -> str:
+    """Text as an English speaker reads it, for a dictionary aligner: numbers spelled ('28.8' ->
+    'twenty eight point eight', '3D' -> 'three D'), key symbols named ('#' -> 'pound')."""
+    for sym, word in _SYMBOLS.items():
+        text = text.replace(sym, word)
+
+    def number(m: re.Match) -> str:
+        whole, frac = m.group(1), m.group(2)
+        # Up to three digits as a number; extensions and passwords (1234, 8500) digit by digit.
+        said = english_number(int(whole)) if len(whole) <= 3 else " ".join(_ONES[int(d)] for d in whole)
+        if frac:
+            said += " point " + " ".join(_ONES[int(d)] for d in frac)
+        return f" {said} "
+
+    text = re.sub(r"(\d+)(?:\.(\d+))?", number, text)
+    return " ".join(text.split())
+
+
+def is_english(language: str) -> bool:
+    return language == "en" or language.startswith("en-")
+
+
+def aligner_for(language: str, choice: str, project_available: bool) -> str | None:
+    """Which aligner times a language: 'pocketsphinx', 'project' or None (not alignable now)."""
+    if choice == "pocketsphinx":
+        return "pocketsphinx" if is_english(language) else None
+    if choice == "project":
+        return "project" if project_available else None
+    return "pocketsphinx" if is_english(language) else ("project" if project_available else None)
+
+
+def project_aligner_available() -> bool:
+    try:
+        from ..aligner import load_aligner  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _Pocketsphinx:
+    def __init__(self):
+        from ..speech.align import Aligner
+
+        self.aligner = Aligner()
+
+    def __call__(self, audio: np.ndarray, sr: int, text: str, language: str):
+        return self.aligner.align(audio, sr, english_words(text))
+
+
+class _Project:
+    def __init__(self):
+        from ..aligner import load_aligner
+
+        self.aligner = load_aligner()
+
+    def __call__(self, audio: np.ndarray, sr: int, text: str, language: str):
+        from .phones import transcript_phones
+
+        return self.aligner.align(audio, sr, transcript_phones(text, language))
+
+
+def aligned_path(cache: Path, aligner: str, source: Source) -> Path:
+    return cache / "aligned" / aligner / f"{source.name}.json"
+
+
+def load_alignments(cache: Path, aligner: str, source: Source) -> dict | None:
+    path = aligned_path(cache, aligner, source)
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _read_partial(path: Path) -> dict[str, dict]:
+    done = {}
+    if path.is_file():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                break  # the line an interruption cut off: redone
+            done[row["id"]] = row
+    return done
+
+
+def align_source(source: Source, cache: Path, aligner: str, records: list[dict], align_fn, log=print) -> dict:
+    """Align every record of `source` (those in `records`) with `align_fn`; cached per source."""
+    final = aligned_path(cache, aligner, source)
+    done = load_alignments(cache, aligner, source)
+    if done is not None and set(done["phones"]) | set(done["failed"]) >= {r["id"] for r in records}:
+        log(f"realspeech: {source.name}: aligned with {aligner} already ({len(done['phones'])} utterances)")
+        return done
+    partial = final.with_name(final.name.replace(".json", ".jsonl.partial"))
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    rows = {}
+    if done is not None:  # aligned before for other languages or utterances: kept
+        rows.update({i: {"id": i, "phones": p} for i, p in done["phones"].items()})
+        rows.update({i: {"id": i, "error": e} for i, e in done["failed"].items()})
+    rows.update(_read_partial(partial))
+    # Rewrite the partial file without a cut-off last line before appending to it.
+    write_text_atomic(partial, "".join(json.dumps(r, ensure_ascii=False) + "\n" for r in rows.values()))
+    folder = converted_dir(source, cache)
+    todo = [r for r in records if r["id"] not in rows]
+    if todo:
+        log(f"realspeech: {source.name}: aligning {len(todo)} utterances with {aligner}")
+    with partial.open("a", encoding="utf-8") as f:
+        for k, r in enumerate(todo):
+            audio, sr = sf.read(folder / f"{r['id']}.wav", dtype="float32")
+            try:
+                phones = [(round(float(s), 4), round(float(e), 4), str(p)) for s, e, p in
+                          align_fn(audio, sr, r["text"], r["language"])]
+                row = {"id": r["id"], "phones": phones}
+            except Exception as exc:  # noqa: BLE001 - every failure is recorded with its reason
+                row = {"id": r["id"], "error": f"{type(exc).__name__}: {exc}"[:300]}
+            f.write(json.dumps(row, ensure_ascii=False) + "\n")
+            f.flush()
+            rows[r["id"]] = row
+            if (k + 1) % 100 == 0:
+                log(f"realspeech: {source.name}: {k + 1}/{len(todo)} aligned")
+    result = {"aligner": aligner, "source": source.name,
+              "phones": {i: r["phones"] for i, r in sorted(rows.items()) if "phones" in r},
+              "failed": {i: r["error"] for i, r in sorted(rows.items()) if "error" in r}}
+    write_text_atomic(final, json.dumps(result, ensure_ascii=False))
+    os.remove(partial)
+    log(f"realspeech: {source.name}: {len(result['phones'])} aligned with {aligner}, {len(result['failed'])} failed")
+    return result
+
+
+def align_sources(sources: list[Source], cache: Path, choice: str = "auto", languages: set[str] | None = None,
+                  log=print) -> dict[str, dict]:
+    """Align every converted source's utterances in the languages an aligner exists for."""
+    project = project_aligner_available()
+    fns: dict[str, object] = {}
+    results = {}
+    skipped: dict[str, int] = {}
+    for source in sources:
+        records = load_records(source, cache)
+        if records is None:
+            raise FileNotFoundError(f"source {source.name} is not converted yet; run `facepolicy realspeech convert`")
+        by_aligner: dict[str, list[dict]] = {}
+        for r in records:
+            if languages is not None and r["language"] not in languages:
+                continue
+            a = aligner_for(r["language"], choice, project)
+            if a is None:
+                skipped[r["language"]] = skipped.get(r["language"], 0) + 1
+                continue
+            by_aligner.setdefault(a, []).append(r)
+        for a, recs in by_aligner.items():
+            if a not in fns:
+                fns[a] = _Pocketsphinx() if a == "pocketsphinx" else _Project()
+            results[(source.name, a)] = align_source(source, cache, a, recs, fns[a], log)
+    if skipped:
+        log("realspeech: not aligned (no aligner for the language yet: the project aligner, facepolicy.aligner, "
+            "is missing or --aligner pocketsphinx): " + ", ".join(f"{k} {v}" for k, v in sorted(skipped.items())))
+    return results
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(english_words(sys.argv[1]))
