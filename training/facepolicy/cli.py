@@ -10,12 +10,14 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "template": ("facepolicy.template.cli", "extract the template head asset from a glTF head with ARKit morph targets"),
     "corpus": ("facepolicy.corpus.cli", "generate the synthetic talking-face corpus"),
-    "train": ("facepolicy.policy.train", "train a 3DFacePolicy model"),
-    "eval": ("facepolicy.policy.evaluate", "evaluate a checkpoint or exported model on a test split"),
-    "export": ("facepolicy.policy.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
-    "animate": ("facepolicy.policy.animate", "animate an audio file with an exported model"),
-    "realvoice": ("facepolicy.policy.real_voice", "check lip sync on real recorded voices: closures, opening, rest in silence and noise"),
+    "train": ("facepolicy.training.train", "train a 3DFacePolicy model"),
+    "eval": ("facepolicy.evaluate.evaluate", "evaluate a checkpoint or exported model on a test split"),
+    "export": ("facepolicy.contract.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
+    "animate": ("facepolicy.contract.animate", "animate an audio file with an exported model"),
+    "realvoice": ("facepolicy.evaluate.real_voice", "check lip sync on real recorded voices: closures, opening, rest in silence and noise"),
+    "realspeech": ("facepolicy.realspeech.cli", "fetch and convert real recorded speech (Debian packages), align it, build a corpus of it"),
     "report": ("facepolicy.report.cli", "train and evaluate the quality report's variants; write reports/quality.md"),
+    "aligner": ("facepolicy.aligner.cli", "train and check the phone aligner for any language (synthetic corpus, then real speech)"),
 }
 
 

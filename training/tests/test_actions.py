@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.special import lambertw
 
-from facepolicy.policy import actions as A
+from facepolicy.contract import actions as A
 
 BETA = 0.1
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from facepolicy.animation import SpeakerStyle, UpperFaceModel, animate, viseme_segments
 from facepolicy.animation.coarticulation import blend, frame_times, viseme_track
-from facepolicy.datasets.base import VISEME_CLASSES, VISEME_ID
+from facepolicy.animation.visemes import VISEME_CLASSES, VISEME_ID
 from facepolicy.template import build_template, default_glb
 from facepolicy.template.arkit import ARKIT_INDEX
 

@@ -4,7 +4,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from facepolicy.policy.benchmark import graph_flops, matmul_graph
+from facepolicy.evaluate.benchmark import graph_flops, matmul_graph
 
 
 def _model(nodes, inputs, outputs, inits):

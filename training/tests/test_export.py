@@ -8,15 +8,17 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from facepolicy.policy.config import ModelConfig  # noqa: E402
-from facepolicy.policy.diffusion import ddim_timesteps  # noqa: E402
-from facepolicy.policy.export import export_model  # noqa: E402
-from facepolicy.policy.model import FacePolicy  # noqa: E402
-from facepolicy.policy.package import GRAPHS, ManifestError, OnnxRuntime, read_manifest  # noqa: E402
-from facepolicy.policy.stream import TorchRuntime, run_stream  # noqa: E402
+from facepolicy.model.config import ModelConfig  # noqa: E402
+from facepolicy.contract.ddim import ddim_timesteps  # noqa: E402
+from facepolicy.contract.export import export_model  # noqa: E402
+from facepolicy.model.face_policy import FacePolicy  # noqa: E402
+from facepolicy.contract.manifest import GRAPHS, Contract, ManifestError, read_manifest  # noqa: E402
+from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
+from facepolicy.contract.runtimes import TorchRuntime
+from facepolicy.contract.stream import run_stream  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
-             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, inference_steps=3)
+             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=3)
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +31,7 @@ def template(tmp_path_factory):
 @pytest.fixture(scope="module")
 def exported(template, tmp_path_factory):
     torch.manual_seed(0)
-    cfg = ModelConfig(n_vertices=len(template.neutral), **SMALL)
+    cfg = ModelConfig(vertex_count=len(template.neutral), **SMALL)
     model = FacePolicy(cfg, template.neutral).eval()
     # Non-zero output weights: a freshly initialised U-Net predicts exactly zero motion, which
     # would make the parity checks below trivially true.
@@ -57,7 +59,7 @@ def test_onnx_graphs_match_pytorch_within_1e_4(exported):
     rng = np.random.default_rng(5)
     for batch in (1, 2):
         audio = (rng.standard_normal((batch, cfg.audio_window)) * 0.2).astype(np.float32)
-        states = (model.template.numpy()[None, None] + rng.standard_normal((batch, cfg.n_obs, cfg.n_vertices, 3)) * 3e-3).astype(np.float32)
+        states = (model.template.numpy()[None, None] + rng.standard_normal((batch, cfg.n_obs, cfg.vertex_count, 3)) * 3e-3).astype(np.float32)
         noisy = rng.standard_normal((batch, cfg.horizon, cfg.action_channels)).astype(np.float32)
         steps = np.array([cfg.train_timesteps - 1, 3][:batch], np.int64)
         with torch.no_grad():
@@ -94,8 +96,8 @@ def test_golden_stream_replays_exactly_and_matches_pytorch(exported):
     audio = tensor(stream["audio"])
     expected = tensor(stream["frames"])
     for runtime, tol in ((OnnxRuntime(folder, threads=1), 1e-6), (TorchRuntime(model), 1e-5)):
-        result = run_stream(runtime, audio, noise=lambda i, shape: noises[i], noise_scale=stream["noise_scale"])
-        assert result.frames.shape == expected.shape == (stream["n_frames"], model.cfg.n_vertices, 3)
+        result = run_stream(runtime, audio, noise=lambda i, shape: noises[i], initial_noise_scale=stream["noise_scale"])
+        assert result.frames.shape == expected.shape == (stream["n_frames"], model.cfg.vertex_count, 3)
         np.testing.assert_allclose(result.frames, expected, atol=tol)
     # The frames moved: the golden run exercises the inverse and the accumulation.
     assert np.abs(expected[-1] - expected[0]).max() > 1e-5
@@ -105,13 +107,14 @@ def test_manifest_describes_the_runtime(exported):
     model, folder = exported
     m = read_manifest(folder)
     cfg = model.cfg
-    assert m["fps"] == cfg.fps and m["sample_rate"] == cfg.sample_rate and m["vertex_count"] == cfg.n_vertices
+    assert m["fps"] == cfg.fps and m["sample_rate"] == cfg.sample_rate and m["vertex_count"] == cfg.vertex_count
     assert (m["windows"]["horizon"], m["windows"]["n_obs"], m["windows"]["n_act"]) == (16, 8, 8)
     assert m["windows"]["executed_slice"] == [7, 15]
     assert m["actions"] == {**m["actions"], "eps": cfg.eps, "beta": cfg.beta, "leak": cfg.leak}
     assert len(m["scheduler"]["alphas_cumprod"]) == cfg.train_timesteps
     assert m["scheduler"]["timesteps"]["3"] == ddim_timesteps(cfg.train_timesteps, 3)
-    assert m["scheduler"]["default_steps"] == cfg.inference_steps
+    assert m["schema_version"] == 2 and m["scheduler"]["ddim_steps"] == cfg.ddim_steps
+    assert m["windows"]["lookahead_samples"] == cfg.audio_window - cfg.audio_left - (cfg.n_obs * cfg.sample_rate) // int(cfg.fps)
     files = set(m["files"])
     assert {"audio_encoder.onnx", "perception.onnx", "denoiser.onnx", "template.glb", "golden/index.json"} <= files
     on_disk = {str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json"}
@@ -130,6 +133,35 @@ def test_altered_folder_is_refused(exported, tmp_path):
     (copy / "denoiser.onnx").unlink()
     with pytest.raises(ManifestError, match="missing"):
         read_manifest(copy)
+
+
+def test_contract_reads_schema_1_and_refuses_a_wrong_lookahead(exported, tmp_path):
+    from facepolicy.template import SHIPPED_TEMPLATE
+
+    v1 = read_manifest(SHIPPED_TEMPLATE)  # models/default: schema 1, read as it is
+    c = Contract.from_manifest(v1)
+    assert v1["schema_version"] == 1 and c.ddim_steps == v1["scheduler"]["default_steps"]
+    assert c.lookahead_samples == 6668 and c.timesteps_for(1) == v1["scheduler"]["timesteps"]["1"]
+    assert c.initial_noise_scale == v1["scheduler"]["initial_noise_scale"] and c.final_alphas_cumprod == 1.0
+    _, folder = exported
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    m["windows"]["lookahead_samples"] += 1
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match="lookahead_samples is .* but its windows give"):
+        read_manifest(copy)
+    m["schema_version"] = 3
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match="schema_version 3, this code reads 1 and 2"):
+        read_manifest(copy)
+
+
+def test_old_config_names_still_load():
+    old = ModelConfig.from_dict({"n_vertices": 40, "inference_steps": 2, "noise_scale": 0.5})
+    assert (old.vertex_count, old.ddim_steps, old.initial_noise_scale) == (40, 2, 0.5)
+    with pytest.raises(ValueError, match="unknown model config keys"):
+        ModelConfig.from_dict({"vertices": 40})
 
 
 def test_ddim_timesteps_trailing_rule():

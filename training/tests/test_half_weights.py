@@ -6,7 +6,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from facepolicy.policy.half_weights import round_parameters_to_half, store_initializers_as_half  # noqa: E402
+from facepolicy.contract.onnx_weights import store_initializers_as_half
+from facepolicy.model.rounding import round_parameters_to_half  # noqa: E402
 
 
 def _export(module, path, x):

@@ -7,8 +7,9 @@ torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 
-from facepolicy.policy.half_weights import store_initializers_as_half  # noqa: E402
-from facepolicy.policy.int8_weights import LEVELS, int8_grid, round_weights_to_int8, store_initializers_as_int8  # noqa: E402
+from facepolicy.contract.onnx_weights import store_initializers_as_half  # noqa: E402
+from facepolicy.contract.onnx_weights import int8_grid, store_initializers_as_int8
+from facepolicy.model.rounding import LEVELS, round_weights_to_int8  # noqa: E402
 
 
 class Net(torch.nn.Module):

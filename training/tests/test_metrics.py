@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from facepolicy.policy import metrics as M
+from facepolicy.evaluate import metrics as M
 
 LIP = np.array([0, 1])
 UPPER = np.array([2, 3])

@@ -14,7 +14,7 @@ pytest.importorskip("torch")
 from facepolicy.cli import main  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
-             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, inference_steps=2)
+             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
 TINY = Path(__file__).resolve().parents[2] / "data" / "corpus-tiny"
 
 
@@ -40,7 +40,7 @@ def test_train_export_eval_animate(corpus, tmp_path, capsys):
     model = tmp_path / "model"
     assert main(["export", str(run / "last.pt"), "--out", str(model), "--template", str(corpus / "template")]) == 0
     manifest = json.loads((model / "manifest.json").read_text())
-    assert manifest["trained"] is True and manifest["scheduler"]["default_steps"] == 2
+    assert manifest["trained"] is True and manifest["scheduler"]["ddim_steps"] == 2 and manifest["training"]["steps"] == 12
     result = tmp_path / "eval.json"
     assert main(["eval", "--model", str(model), "--data", str(corpus), "--split", "test", "--limit", "1",
                  "--fit-sequences", "3", "--threads", "1", "--json", str(result)]) == 0

@@ -6,11 +6,11 @@ import pytest
 torch = pytest.importorskip("torch")
 transformers = pytest.importorskip("transformers")
 
-from facepolicy.policy.config import ModelConfig  # noqa: E402
-from facepolicy.policy.model import FacePolicy  # noqa: E402
+from facepolicy.model.config import ModelConfig  # noqa: E402
+from facepolicy.model.face_policy import FacePolicy  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
-             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, inference_steps=2, n_vertices=40)
+             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2, vertex_count=40)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_hubert_features_per_frame_and_frozen_weights_stay_put(hubert_dir):
 def test_hubert_audio_graph_exports_and_matches_onnxruntime(hubert_dir, tmp_path):
     import onnxruntime as ort
 
-    from facepolicy.policy.export import export_graphs
+    from facepolicy.contract.graphs import export_graphs
 
     model = model_with(hubert_dir).eval()
     export_graphs(model, tmp_path)

@@ -1,6 +1,5 @@
 """Training: the loss goes down, runs resume, a NaN stops the run keeping the last good
 checkpoint, a checkpoint of another config is refused by name, and the DDP path runs (gloo, CPU)."""
-import argparse
 import json
 import socket
 from dataclasses import replace
@@ -10,12 +9,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from facepolicy.policy import train as T  # noqa: E402
-from facepolicy.policy.checkpoint import CheckpointError, load_model, read_checkpoint  # noqa: E402
-from facepolicy.policy.synthetic import SyntheticDataset  # noqa: E402
+from facepolicy.training import train as T  # noqa: E402
+from facepolicy.training.config import TrainConfig  # noqa: E402
+from facepolicy.model.checkpoint import CheckpointError, load_model, read_checkpoint  # noqa: E402
+from facepolicy.training.synthetic import SyntheticDataset  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
-             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, inference_steps=2)
+             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
 
 
 @pytest.fixture(scope="module")
@@ -31,17 +31,9 @@ def dataset(template):
 
 
 def make_args(tmp_path, out, **kw):
-    p = argparse.ArgumentParser()
-    T.add_arguments(p)
-    cfg_file = tmp_path / "small.json"
-    cfg_file.write_text(json.dumps({**SMALL, **kw.pop("config", {})}))
-    argv = ["--data", "unused", "--out", str(out), "--config", str(cfg_file), "--batch-size", "4", "--threads", "1",
-            "--pool", "6", "--refresh", "1", "--log-every", "5", "--val-every", "10", "--ckpt-every", "10",
-            "--warmup", "5", "--lr", "2e-3"]
-    for k, v in kw.items():
-        flag = "--" + k.replace("_", "-")
-        argv += [flag] if v is True else [flag, str(v)]
-    return p.parse_args(argv)
+    """The TrainConfig of a small, quick run in `out`; kw: other TrainConfig fields, config: model overrides."""
+    small = dict(batch_size=4, threads=1, pool=6, refresh=1, log_every=5, val_every=10, ckpt_every=10, warmup=5, lr=2e-3)
+    return TrainConfig(data="unused", out=str(out), model={**SMALL, **kw.pop("config", {})}, **{**small, **kw})
 
 
 def rows(out, kind):

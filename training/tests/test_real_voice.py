@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facepolicy.policy import real_voice as rv
+from facepolicy.evaluate import real_voice as rv
 
 MODEL = Path(__file__).resolve().parents[2] / "models" / "default"
 WORDS = Path("/usr/share/ktuberling/sounds/en")
@@ -105,8 +105,9 @@ def test_check_runs_end_to_end_on_real_words_with_the_shipped_model(tmp_path):
     figure = tmp_path / "gap.png"
     r = rv.real_voice_check(MODEL, only=WORDS_UNDER_TEST, conditions=["silence", "pink -35 dBFS"], figure=figure)
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    steps = json.loads((MODEL / "manifest.json").read_text())["scheduler"]["default_steps"]
-    assert r["kind"] == "onnx" and r["words"] == 3 and r["steps"] == steps
+    from facepolicy.contract.manifest import Contract, read_manifest
+
+    assert r["kind"] == "onnx" and r["words"] == 3 and r["ddim_steps"] == Contract.from_manifest(read_manifest(MODEL)).ddim_steps
     res = r["results"]
     assert set(res) == {"model", "heuristic", "static", "reference"}
     for m in ("model", "heuristic", "static"):
@@ -137,15 +138,15 @@ def test_check_runs_end_to_end_on_real_words_with_the_shipped_model(tmp_path):
 def test_check_accepts_a_checkpoint_and_refuses_bad_input(tmp_path):
     shipped_model()
     torch = pytest.importorskip("torch")
-    from facepolicy.policy.checkpoint import save_checkpoint
-    from facepolicy.policy.config import ModelConfig
-    from facepolicy.policy.model import FacePolicy
+    from facepolicy.model.checkpoint import save_checkpoint
+    from facepolicy.model.config import ModelConfig
+    from facepolicy.model.face_policy import FacePolicy
     from facepolicy.template import load_template
 
     template = load_template(MODEL)
-    cfg = ModelConfig(n_vertices=len(template.neutral), audio_channels=32, audio_dim=16, state_dim=16,
+    cfg = ModelConfig(vertex_count=len(template.neutral), audio_channels=32, audio_dim=16, state_dim=16,
                       gru_hidden=16, action_proj=16, down_dims=(32, 32), n_groups=4, cond_dim=32,
-                      step_embed_dim=16, train_timesteps=20, inference_steps=2)
+                      step_embed_dim=16, train_timesteps=20, ddim_steps=2)
     torch.manual_seed(0)
     model = FacePolicy(cfg, template.neutral)
     save_checkpoint(tmp_path / "last.pt", {"config": cfg.to_dict(), "model": model.state_dict()})

@@ -15,7 +15,7 @@ from facepolicy.report.variants import all_variants
 
 MICRO = {"audio_channels": 16, "audio_dim": 16, "state_dim": 16, "gru_hidden": 16, "action_proj": 8,
          "down_dims": [16, 16], "n_groups": 4, "cond_dim": 16, "step_embed_dim": 16, "train_timesteps": 20,
-         "inference_steps": 2}
+         "ddim_steps": 2}
 
 
 @pytest.fixture(scope="module")
@@ -105,15 +105,15 @@ def test_a_run_folder_of_other_settings_is_refused(report):
 
 
 def test_the_shipped_row_is_sampled_as_the_shipped_manifest_samples(report):
-    from facepolicy.policy.package import read_manifest
+    from facepolicy.contract.manifest import Contract, read_manifest
     from facepolicy.template import SHIPPED_TEMPLATE
 
     tiny, runs, out, cfg = report
-    scheduler = read_manifest(SHIPPED_TEMPLATE)["scheduler"]
+    shipped = Contract.from_manifest(read_manifest(SHIPPED_TEMPLATE))
     checkpoint = runs / "full-s0" / "last.pt"
     assert main(argv(tiny, runs, out, cfg) + ["--variants", "static", "--shipped", str(checkpoint)]) == 0
     row = table_rows((out / "quality.md").read_text())
     label = next(k for k in row if k.startswith("shipped default model"))
-    assert f"K = {scheduler['default_steps']}" in label and f"s = {scheduler['initial_noise_scale']:g}" in label
+    assert f"K = {shipped.ddim_steps}" in label and f"s = {shipped.initial_noise_scale:g}" in label
     info = json.loads(next(runs.glob("shipped*/eval.json")).read_text())
-    assert json.dumps(info).count(f'"ddim_steps": {scheduler["default_steps"]}') >= 1
+    assert json.dumps(info).count(f'"ddim_steps": {shipped.ddim_steps}') >= 1

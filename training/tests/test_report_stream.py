@@ -6,24 +6,20 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from facepolicy.policy.config import ModelConfig
-from facepolicy.policy.model import FacePolicy
-from facepolicy.policy.stream import (
-    PolicyStream,
-    TorchRuntime,
-    gaussian_noise,
-    run_stream,
-)
+from facepolicy.model.config import ModelConfig
+from facepolicy.model.face_policy import FacePolicy
+from facepolicy.contract.runtimes import TorchRuntime
+from facepolicy.contract.stream import PolicyStream, gaussian_noise, run_stream
 from facepolicy.report.streaming import run_incremental, stream_offline_difference
 
-SMALL = dict(n_vertices=40, audio_channels=16, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=8,
-             down_dims=(16, 16), n_groups=4, cond_dim=16, step_embed_dim=16, train_timesteps=20, inference_steps=3)
+SMALL = dict(vertex_count=40, audio_channels=16, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=8,
+             down_dims=(16, 16), n_groups=4, cond_dim=16, step_embed_dim=16, train_timesteps=20, ddim_steps=3)
 
 
 def runtime(**overrides):
     torch.manual_seed(0)
     cfg = ModelConfig(**{**SMALL, **overrides})
-    template = np.random.default_rng(1).standard_normal((cfg.n_vertices, 3)).astype(np.float32) * 0.05
+    template = np.random.default_rng(1).standard_normal((cfg.vertex_count, 3)).astype(np.float32) * 0.05
     model = FacePolicy(cfg, template)
     with torch.no_grad():  # an untrained U-Net predicts exactly no motion; make it move with the audio
         model.denoiser.out_proj.weight.normal_(0, 0.3)

@@ -5,10 +5,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from facepolicy.policy import actions as A
-from facepolicy.policy.batches import SequencePool, make_example
-from facepolicy.policy.config import ModelConfig
-from facepolicy.policy.model import FacePolicy
+from facepolicy.contract import actions as A
+from facepolicy.training.batches import SequencePool, make_example
+from facepolicy.model.config import ModelConfig
+from facepolicy.model.face_policy import FacePolicy
 from facepolicy.report.variants import (
     NO_SCALING_BETA,
     all_variants,
@@ -17,8 +17,8 @@ from facepolicy.report.variants import (
 )
 
 V = 30
-SMALL = dict(n_vertices=V, audio_channels=16, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=8,
-             down_dims=(16, 16), n_groups=4, cond_dim=16, step_embed_dim=16, train_timesteps=20, inference_steps=2)
+SMALL = dict(vertex_count=V, audio_channels=16, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=8,
+             down_dims=(16, 16), n_groups=4, cond_dim=16, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
 
 
 def clip(frames=60, seed=0):
@@ -198,9 +198,9 @@ def test_exportable_only_for_the_contracts_method():
 
 def test_export_refuses_an_ablation_checkpoint(tmp_path):
     from facepolicy.cli import main
-    from facepolicy.policy.checkpoint import save_checkpoint
+    from facepolicy.model.checkpoint import save_checkpoint
 
-    cfg = ModelConfig(**{**SMALL, "n_vertices": 2694}, representation="vertex")
+    cfg = ModelConfig(**{**SMALL, "vertex_count": 2694}, representation="vertex")
     model = FacePolicy(cfg, np.zeros((2694, 3), np.float32))
     save_checkpoint(tmp_path / "a.pt", {"config": cfg.to_dict(), "model": model.state_dict(), "ema": model.state_dict()})
     with pytest.raises(SystemExit, match="representation 'vertex'.*cannot describe"):

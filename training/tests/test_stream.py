@@ -7,14 +7,15 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from facepolicy.policy import actions as A
-from facepolicy.policy.audio_io import AudioError, read_audio
-from facepolicy.policy.config import ModelConfig
-from facepolicy.policy.diffusion import alphas_cumprod
-from facepolicy.policy.stream import PolicyStream, run_stream
+from facepolicy.contract import actions as A
+from facepolicy.contract.audio_io import AudioError, read_audio
+from facepolicy.model.config import ModelConfig
+from facepolicy.contract.ddim import alphas_cumprod
+from facepolicy.contract.manifest import Contract
+from facepolicy.contract.stream import PolicyStream, run_stream
 
 V = 6
-CFG = ModelConfig(n_vertices=V, train_timesteps=50, inference_steps=5)
+CFG = ModelConfig(vertex_count=V, train_timesteps=50, ddim_steps=5)
 
 
 class ScriptedRuntime:
@@ -22,8 +23,8 @@ class ScriptedRuntime:
     loop's output is known in closed form."""
 
     def __init__(self, clean, cfg=CFG):
-        self.cfg, self.clean = cfg, clean
-        self.template = np.zeros((cfg.n_vertices, 3), np.float32)
+        self.cfg, self.clean, self.contract = cfg, clean, Contract.from_config(cfg)
+        self.template = np.zeros((cfg.vertex_count, 3), np.float32)
         self.acp = alphas_cumprod(cfg.train_timesteps)
         self.windows, self.histories = [], []
 
@@ -75,18 +76,18 @@ class ZeroNoiseRuntime(ScriptedRuntime):
         return np.zeros_like(noisy)
 
 
-def test_noise_scale_sets_the_starting_sample_and_defaults_to_the_config():
+def test_initial_noise_scale_sets_the_starting_sample_and_defaults_to_the_config():
     audio = np.zeros(CFG.sample_rate // 2, np.float32)
     z = lambda i, shape: 1e-3 * np.random.default_rng(i).standard_normal(shape, dtype=np.float32)  # noqa: E731
     half_z = lambda i, shape: 0.5 * z(i, shape)  # noqa: E731
-    scaled = run_stream(ZeroNoiseRuntime(None), audio, noise=z, noise_scale=0.5).frames
-    by_hand = run_stream(ZeroNoiseRuntime(None), audio, noise=half_z, noise_scale=1.0).frames
+    scaled = run_stream(ZeroNoiseRuntime(None), audio, noise=z, initial_noise_scale=0.5).frames
+    by_hand = run_stream(ZeroNoiseRuntime(None), audio, noise=half_z, initial_noise_scale=1.0).frames
     np.testing.assert_array_equal(scaled, by_hand)
     assert np.abs(scaled[1:]).max() > 0
-    half_cfg = ModelConfig(n_vertices=V, train_timesteps=50, inference_steps=5, noise_scale=0.5)
+    half_cfg = ModelConfig(vertex_count=V, train_timesteps=50, ddim_steps=5, initial_noise_scale=0.5)
     np.testing.assert_array_equal(run_stream(ZeroNoiseRuntime(None, half_cfg), audio, noise=z).frames, scaled)
-    with pytest.raises(ValueError, match="noise_scale must be in"):
-        ModelConfig(noise_scale=0.0)
+    with pytest.raises(ValueError, match="initial_noise_scale must be in"):
+        ModelConfig(initial_noise_scale=0.0)
 
 
 def test_audio_window_follows_the_convention():
@@ -135,7 +136,7 @@ def test_a_minute_of_sound_then_silence_returns_to_rest_without_drift():
     # Back at rest within the 5 s of silence (time constant 1 / leak frames): under 0.1 mm.
     assert offsets[-1] < 1e-4 and offsets[-1] < 0.02 * offsets[: 60 * 30].max()
     # Without the leak the same errors accumulate: the mechanism is what prevents drift.
-    no_leak = ModelConfig(n_vertices=V, train_timesteps=50, inference_steps=5, leak=0.0)
+    no_leak = ModelConfig(vertex_count=V, train_timesteps=50, ddim_steps=5, leak=0.0)
     drift = run_stream(ScriptedRuntime(energy_driven_errors, no_leak), audio).frames
     assert np.abs(drift[-1]).max() > 10 * offsets[: 60 * 30].max()
 

@@ -18,7 +18,7 @@ def trained_model():
     m = MODEL / "manifest.json"
     if not m.is_file() or not json.loads(m.read_text()).get("trained"):
         pytest.skip("models/default is not a trained export")
-    from facepolicy.policy.package import OnnxRuntime
+    from facepolicy.contract.runtimes import OnnxRuntime
 
     return OnnxRuntime(MODEL, threads=1)
 
@@ -26,7 +26,7 @@ def trained_model():
 def speech(seconds: float, tmp_path, sample_rate: int) -> np.ndarray:
     if shutil.which("espeak-ng") is None:
         pytest.skip("espeak-ng not installed")
-    from facepolicy.policy.audio_io import read_audio
+    from facepolicy.contract.audio_io import read_audio
 
     wav = tmp_path / "speech.wav"
     subprocess.run(["espeak-ng", "-v", "en-us", "-s", "150", "-w", str(wav), TEXT * 8], check=True)
@@ -38,9 +38,9 @@ def speech(seconds: float, tmp_path, sample_rate: int) -> np.ndarray:
 
 def test_minute_of_speech_then_silence_returns_to_rest(tmp_path):
     rt = trained_model()
-    from facepolicy.policy.stream import run_stream
+    from facepolicy.contract.stream import run_stream
 
-    sr, fps = rt.cfg.sample_rate, int(rt.cfg.fps)
+    sr, fps = rt.contract.sample_rate, int(rt.contract.fps)
     rng = np.random.default_rng(0)
     lead, talk, tail, noisy = 3, 60, 5, 5
     audio = np.concatenate([np.zeros(lead * sr), speech(talk, tmp_path, sr), np.zeros(tail * sr),

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..datasets.base import VISEME_ID
 from ..speech.base import Phones
 from ..template.arkit import ARKIT_INDEX, ARKIT_NAMES
 from .coarticulation import bilabial_frames, blend, frame_times, seal_lips, viseme_track
 from .loudness import loudness
 from .style import SpeakerStyle
 from .upper_face import UpperFaceModel
+from .visemes import VISEME_ID
 
 ROUNDING = ("mouthFunnel", "mouthPucker")
 SPREADING = ("mouthStretch_L", "mouthStretch_R", "mouthSmile_L", "mouthSmile_R")

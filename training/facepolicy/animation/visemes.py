@@ -1,9 +1,30 @@
-"""IPA phones -> mouth visemes (the classes of facepolicy.datasets.VISEME_CLASSES), with the
-ARKit pose and coarticulation dominance of each viseme."""
+"""IPA phones -> mouth visemes (the classes VISEME_CLASSES, which the datasets' per-frame labels
+index), with the ARKit pose and coarticulation dominance of each viseme."""
 from __future__ import annotations
 
 import unicodedata
 from dataclasses import dataclass
+
+# Per-frame mouth classes for auxiliary losses. The 15 visemes of the widely used Oculus/MPEG-4
+# style set; index = id. 'sil' is also used for frames with no phone information.
+VISEME_CLASSES: list[str] = [
+    "sil",  # 0  silence / mouth at rest
+    "PP",   # 1  p b m: lips fully closed
+    "FF",   # 2  f v: lower lip to upper teeth
+    "TH",   # 3  th dh: tongue between teeth
+    "DD",   # 4  t d: tongue tip at the ridge, jaw slightly open
+    "kk",   # 5  k g ng: back of the tongue, jaw open
+    "CH",   # 6  ch j sh zh: lips protruded, teeth close
+    "SS",   # 7  s z: teeth close, lips spread
+    "nn",   # 8  n l: tongue tip, jaw slightly open
+    "RR",   # 9  r: lips slightly rounded
+    "aa",   # 10 open vowels (a, ɑ, æ, ʌ)
+    "E",    # 11 mid front vowels (e, ɛ, ə)
+    "I",    # 12 close front vowels (i, ɪ, j)
+    "O",    # 13 rounded mid/open back vowels (o, ɔ)
+    "U",    # 14 close rounded vowels (u, ʊ, w)
+]
+VISEME_ID: dict[str, int] = {name: i for i, name in enumerate(VISEME_CLASSES)}
 
 # Marks that do not change the mouth shape: stress, length, aspiration, syllabicity, tones...
 _IGNORED = set("ˈˌːˑʰʲʷˠˤ̩̯̃ʼ̥̬̤̰̪̺̻̹̜̟̠̈̽˞ʱ‿̆͡") | {"-", ".", "'"}

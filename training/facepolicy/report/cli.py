@@ -15,6 +15,8 @@ import os
 import time
 from pathlib import Path
 
+from ..cores import passive_omp_wait
+
 # Sized for the issue's budget of 2.5 h on 2 shared CPU cores (0.75 s per training step measured
 # there under load): 16 trained runs x 600 steps, plus evaluation of 60 test sequences each
 # (evaluation is a third of a run's time; 60 keeps every test voice at 7-8 sequences).
@@ -43,8 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                     "(the report still lists every variant)")
     p.add_argument("--shipped", default=None, metavar="CHECKPOINT",
                    help="also evaluate this training checkpoint (e.g. runs/default/last.pt) under the same protocol")
-    p.add_argument("--shipped-noise-scale", type=float, default=None, metavar="S",
-                   help="DDIM starting-noise scale for --shipped (default: the shipped models/default manifest's "
+    p.add_argument("--initial-noise-scale", type=float, default=None, metavar="S",
+                   help="DDIM starting-noise scale of --shipped (default: the shipped models/default manifest's "
                         "scheduler.initial_noise_scale, i.e. the checkpoint sampled as the browser samples it)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--pool", type=int, default=96, help="training sequences each run holds in memory (train --pool)")
@@ -65,15 +67,14 @@ def make_plan(args):
 
 def shipped_sampling(given_noise_scale: float | None) -> tuple[float, int]:
     """(starting-noise scale, DDIM steps) of the shipped models/default manifest, which is how the
-    browser samples the shipped model; `given_noise_scale` (--shipped-noise-scale) replaces the first."""
+    browser samples the shipped model; `given_noise_scale` (--initial-noise-scale) replaces the first."""
     if given_noise_scale is not None and not 0.0 < given_noise_scale <= 1.0:
-        raise SystemExit(f"--shipped-noise-scale must be in (0, 1], got {given_noise_scale:g}")
-    from ..policy.package import read_manifest
+        raise SystemExit(f"--initial-noise-scale must be in (0, 1], got {given_noise_scale:g}")
+    from ..contract.manifest import Contract, read_manifest
     from ..template import SHIPPED_TEMPLATE
 
-    scheduler = read_manifest(SHIPPED_TEMPLATE)["scheduler"]
-    noise_scale = given_noise_scale if given_noise_scale is not None else float(scheduler.get("initial_noise_scale", 1.0))
-    return noise_scale, int(scheduler["default_steps"])
+    c = Contract.from_manifest(read_manifest(SHIPPED_TEMPLATE))
+    return (c.initial_noise_scale if given_noise_scale is None else given_noise_scale), c.ddim_steps
 
 
 def command_line(args, plan) -> str:
@@ -84,15 +85,14 @@ def command_line(args, plan) -> str:
                                  ("--seeds", args.seeds, 3), ("--pool", args.pool, 96),
                                  ("--ddim-steps", args.ddim_steps, None),
                                  ("--model-config", args.model_config, None), ("--shipped", args.shipped, None),
-                                 ("--shipped-noise-scale", args.shipped_noise_scale, None)):
+                                 ("--initial-noise-scale", args.initial_noise_scale, None)):
         if value != default:
             parts.append(f"{flag} {value}")
     return " ".join(parts)
 
 
 def run(args) -> int:
-    # Spinning OpenMP threads collapse when another process shares the cores (policy/train.py).
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    passive_omp_wait()
     from ..datasets import open_dataset
     from .measures import MeasureUnavailable
     from .runner import (
@@ -111,7 +111,7 @@ def run(args) -> int:
     variants = all_variants(protocol["longest_test_frames"], plan.seeds)
     chosen = list(select(variants, args.variants))
     if args.shipped:
-        variants.append(shipped_variant(args.shipped, *shipped_sampling(args.shipped_noise_scale)))
+        variants.append(shipped_variant(args.shipped, *shipped_sampling(args.initial_noise_scale)))
         chosen.append(variants[-1])
     for v in chosen:
         for run_seed, name in enumerate(v.run_names()):
@@ -140,8 +140,8 @@ def scaling_stats(ds, ids: list[str]) -> dict:
     """How far Λ = exp(-β ||D||²) is from 1 on real data at the default β."""
     import numpy as np
 
-    from ..policy import actions as A
-    from ..policy.config import ModelConfig
+    from ..contract import actions as A
+    from ..model.config import ModelConfig
 
     cfg = ModelConfig()
     tmpl = np.asarray(ds.template, np.float32)

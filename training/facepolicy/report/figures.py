@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.base import VISEME_CLASSES
+from ..animation.visemes import VISEME_CLASSES
 
 # Which variants the figures show (all of them would be unreadable), and how.
 SHOWN = [("full", "3DFacePolicy", "tab:blue", "-"), ("regression", "regression", "tab:orange", "-"),

@@ -189,7 +189,7 @@ def _budget_caveat(ctx: Context, results: dict) -> list[str]:
     if shipped is None or not shipped.ok:
         return []
     steps = int(np.mean([e["train_steps"] for e in shipped.runs]))
-    scale = shipped.runs[0].get("noise_scale")
+    scale = shipped.runs[0].get("initial_noise_scale")
     sampled = f"; it is sampled as shipped, starting noise × {scale:g}, the variants at × 1" if scale not in (None, 1.0) else ""
     return [f"- **Budget**: {ctx.steps} steps is {ctx.steps / steps:.0%} of the shipped model's {steps}, "
             "which is what fits every variant and seed into the report's 2.5-hour "
@@ -215,7 +215,7 @@ def write(ctx: Context, results: dict, protocol: dict) -> str:
             f"- **Training**: every trained variant gets the same data, {ctx.steps} AdamW steps of batch {ctx.batch_size} "
             "(the whole-sequence variant: the same frames per step, i.e. batch × 16 / horizon whole clips), the same augmentation, "
             f"EMA weights evaluated. Seeded variants: {ctx.seeds} training seeds each. Model sizes: "
-            f"{ctx.model_sizes or 'the defaults of policy/config.py'}.",
+            f"{ctx.model_sizes or 'the defaults of model/config.py'}.",
             *_budget_caveat(ctx, results),
             f"- **Inference**: the reference streaming loop (closed loop on the model's own states, exactly the "
             f"browser's algorithm), DDIM {ctx.ddim}, the same noise for every variant on a given sequence and seed.",

@@ -1,14 +1,14 @@
-"""What the report measures on one predicted sequence beyond policy/metrics.py: mouth opening
+"""What the report measures on one predicted sequence beyond evaluate/metrics.py: mouth opening
 (per frame, per viseme class, and how well its track follows the ground truth's), and the
-vertices the figures follow. The Table I metrics themselves come from policy.metrics."""
+vertices the figures follow. The Table I metrics themselves come from evaluate.metrics."""
 from __future__ import annotations
 
 import numpy as np
 
-from ..datasets.base import VISEME_CLASSES
-from ..policy.metrics import sequence_metrics
+from ..animation.visemes import VISEME_CLASSES
+from ..evaluate.metrics import sequence_metrics
 
-# Per-sequence values that the table reports; FDD enters as |FDD| (policy.metrics.aggregate does the same).
+# Per-sequence values that the table reports; FDD enters as |FDD| (evaluate.metrics.aggregate does the same).
 METRICS = ("mve", "lve", "fdd", "ufve", "lip_jerk", "mouth_r")
 
 

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.base import VISEME_ID
+from ..animation.visemes import VISEME_ID
+from ..files import write_json_atomic
 from .measures import (
     MeasureUnavailable,
     measure_sequence,
@@ -48,16 +49,10 @@ class Plan:
     seed: int = 0
     seeds: int = 3
     threads: int = 1
-    pool: int = 96  # training sequences held in memory per run (policy/train.py --pool)
+    pool: int = 96  # training sequences held in memory per run (TrainConfig.pool)
     ddim_steps: int | None = None  # None: each model's own
     model_overrides: dict = field(default_factory=dict)  # applied to every variant (model size)
     mode: str = "full"
-
-
-def write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 def protocol_digest(data) -> str:
@@ -138,8 +133,9 @@ def run_spec(variant: Variant, run_seed: int, plan: Plan) -> dict:
 
 def train_run(run_dir: Path, spec: dict, ds, plan: Plan) -> dict:
     """Train (or continue training) one run; returns its status."""
-    from ..policy import train as T
-    from ..policy.checkpoint import read_checkpoint
+    from ..model.checkpoint import read_checkpoint
+    from ..training.config import TrainConfig
+    from ..training.train import train
 
     run_dir.mkdir(parents=True, exist_ok=True)
     spec_file, last, failed = run_dir / "run.json", run_dir / "last.pt", run_dir / "failed.json"
@@ -156,27 +152,16 @@ def train_run(run_dir: Path, spec: dict, ds, plan: Plan) -> dict:
         if state["step"] >= spec["steps"]:
             return {"status": "trained", "step": state["step"], "trained_s": state.get("trained_s", 0.0)}
     write_json_atomic(spec_file, spec)
-    cfg_file = run_dir / "model-config.json"
-    write_json_atomic(cfg_file, spec["config"])
     # Validation, loss plot and checkpoint a few times a run (every step would dominate a short one).
     every = min(250, spec["steps"] // 4) if spec["steps"] >= 40 else spec["steps"]
-    argv = ["--data", spec["data"], "--out", str(run_dir), "--config", str(cfg_file), "--steps", str(spec["steps"]),
-            "--batch-size", str(spec["batch_size"]), "--seed", str(spec["seed"]), "--threads", str(plan.threads),
-            "--pool", str(plan.pool),
-            "--val-every", str(every), "--ckpt-every", str(every), "--log-every", str(max(1, min(25, every)))]
-    if spec["steps"] < 100:
-        argv += ["--warmup", str(max(1, spec["steps"] // 5))]
-    if last.is_file():
-        argv.append("--resume")
-    elif (run_dir / "metrics.jsonl").is_file():  # left by a start interrupted before its first checkpoint
+    tc = TrainConfig(data=spec["data"], out=str(run_dir), model=spec["config"], steps=spec["steps"],
+                     batch_size=spec["batch_size"], seed=spec["seed"], threads=plan.threads, pool=plan.pool,
+                     val_every=every, ckpt_every=every, log_every=max(1, min(25, every)), resume=last.is_file(),
+                     **({"warmup": max(1, spec["steps"] // 5)} if spec["steps"] < 100 else {}))
+    if not last.is_file() and (run_dir / "metrics.jsonl").is_file():  # left by a start interrupted before its first checkpoint
         (run_dir / "metrics.jsonl").unlink()
-    import argparse
-
-    parser = argparse.ArgumentParser()
-    T.add_arguments(parser)
-    args = parser.parse_args(argv)
     with open(run_dir / "train.log", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = T.train(ds, args)
+        rc = train(ds, tc)
     if rc != 0:
         state = read_checkpoint(last) if last.is_file() else {}
         status = {"status": "failed", "reason": f"training stopped on a non-finite loss (see {run_dir / 'train.log'})",
@@ -197,7 +182,7 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
     """Per-sequence numbers of one run (cached in eval.json while protocol and checkpoint stay)."""
     import torch
 
-    from ..policy.windows import policy_steps
+    from ..contract.windows import policy_steps
 
     protocol_id = protocol_digest(protocol)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -208,8 +193,8 @@ def evaluate_run(run_dir: Path, variant: Variant, run_seed: int, protocol: dict,
         if not last.is_file():
             raise SystemExit(f"{last}: no such checkpoint to evaluate")
         stamp = f"{last.stat().st_size}:{last.stat().st_mtime_ns}"
-        if variant.noise_scale is not None:
-            stamp += f":noise {variant.noise_scale:g}"
+        if variant.initial_noise_scale is not None:
+            stamp += f":noise {variant.initial_noise_scale:g}"
         if variant.ddim_steps is not None:
             stamp += f":steps {variant.ddim_steps}"
     if eval_file.is_file():
@@ -261,7 +246,7 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
     if variant.kind == "static":
         return (lambda seq, i: (np.repeat(tmpl[None], len(seq.vertices), 0), 0)), None, {}
     if variant.kind == "jaw":
-        from ..policy.baselines import JawHeuristic
+        from ..evaluate.baselines import JawHeuristic
 
         asset = getattr(ds, "template_asset", None)
         if asset is None or "jawOpen" not in asset.morph_names:
@@ -273,9 +258,10 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
         jaw.fit([ds[i] for i in fit_ids], ds.lip)
         return ((lambda seq, i: (jaw.predict(seq.audio, len(seq.vertices)), 0)), None,
                 {"gain": jaw.gain, "range_db": jaw.range_db, "fit_sequences": len(fit_ids)})
-    from ..policy.checkpoint import load_model, read_checkpoint
-    from ..policy.model import count_parameters
-    from ..policy.stream import TorchRuntime, gaussian_noise, run_stream
+    from ..contract.runtimes import TorchRuntime
+    from ..contract.stream import gaussian_noise, run_stream
+    from ..model.checkpoint import load_model, read_checkpoint
+    from ..model.face_policy import count_parameters
 
     path = Path(variant.checkpoint) if variant.kind == "checkpoint" else run_dir / "last.pt"
     state = read_checkpoint(path)
@@ -283,16 +269,17 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
     if not np.allclose(model.template.numpy(), tmpl, atol=1e-6):
         raise SystemExit(f"{path}: the model's template is not the dataset's; metrics would be meaningless")
     rt = TorchRuntime(model)
-    k = plan.ddim_steps or variant.ddim_steps or model.cfg.inference_steps
+    k = plan.ddim_steps or variant.ddim_steps or model.cfg.ddim_steps
     seed = plan.seed + run_seed
 
     def predict(seq, i):
-        res = run_stream(rt, seq.audio, steps=k, noise=gaussian_noise(noise_seed(plan.seed, run_seed, i)),
-                         n_frames=len(seq.vertices), noise_scale=variant.noise_scale)
+        res = run_stream(rt, seq.audio, ddim_steps=k, noise=gaussian_noise(noise_seed(plan.seed, run_seed, i)),
+                         n_frames=len(seq.vertices), initial_noise_scale=variant.initial_noise_scale)
         return res.frames, res.clamped_actions
 
     info = {"train_steps": state["step"], "trained_s": state.get("trained_s", 0.0), "ddim_steps": k,
-            "noise_scale": variant.noise_scale if variant.noise_scale is not None else model.cfg.noise_scale,
+            "initial_noise_scale": (variant.initial_noise_scale if variant.initial_noise_scale is not None
+                                    else model.cfg.initial_noise_scale),
             "parameters": count_parameters(model), "seed": seed, "runtime": rt,
             "config": {key: val for key, val in model.cfg.to_dict().items()
                        if key in ("horizon", "n_obs", "n_act", "representation", "decoder", "whole_sequence", "beta",

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..policy.stream import PolicyStream, run_stream
-from ..policy.windows import frames_for_samples, policy_steps, samples_needed
+from ..contract.stream import PolicyStream, gaussian_noise, run_stream
+from ..contract.windows import frames_for_samples, policy_steps, samples_needed
 
 
 def run_incremental(runtime, audio: np.ndarray, block: int, noise, n_frames: int | None = None) -> np.ndarray:
@@ -15,7 +15,7 @@ def run_incremental(runtime, audio: np.ndarray, block: int, noise, n_frames: int
     if block < 1:
         raise ValueError(f"block must be at least 1 sample, got {block}")
     audio = np.asarray(audio, np.float32)
-    cfg = runtime.cfg
+    cfg = runtime.contract
     t = n_frames or frames_for_samples(cfg, len(audio))
     needed = policy_steps(cfg, t)
     loop = PolicyStream(runtime, noise=noise)
@@ -32,8 +32,6 @@ def run_incremental(runtime, audio: np.ndarray, block: int, noise, n_frames: int
 def stream_offline_difference(runtime, audio: np.ndarray, noise_seed: int, block: int = 128,
                               n_frames: int | None = None) -> float:
     """Largest |streaming - offline| vertex coordinate difference (metres), same noise."""
-    from ..policy.stream import gaussian_noise
-
     streamed = run_incremental(runtime, audio, block, gaussian_noise(noise_seed), n_frames)
     offline = run_stream(runtime, audio, noise=gaussian_noise(noise_seed), n_frames=n_frames).frames
     if streamed.shape != offline.shape:

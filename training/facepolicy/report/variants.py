@@ -26,7 +26,7 @@ class Variant:
     # windows long, so its batch is that much smaller (32 windows of 16 frames = 2 clips of 256).
     batch_divisor: int = 1
     checkpoint: str = ""  # kind "checkpoint": the training checkpoint evaluated
-    noise_scale: float | None = None  # DDIM's starting-noise scale; None = the model config's
+    initial_noise_scale: float | None = None  # DDIM's starting-noise scale; None = the model config's
     ddim_steps: int | None = None  # DDIM steps; None = the model config's (the report's --ddim-steps wins)
 
     def run_names(self) -> list[str]:
@@ -74,15 +74,16 @@ def all_variants(longest_clip_frames: int, seeds: int = 3) -> list[Variant]:
     ]
 
 
-def shipped_variant(checkpoint: str, noise_scale: float | None = None, ddim_steps: int | None = None) -> Variant:
+def shipped_variant(checkpoint: str, initial_noise_scale: float | None = None, ddim_steps: int | None = None) -> Variant:
     """An existing checkpoint (the shipped default model) evaluated under the same protocol, sampled
     as the shipped manifest samples it (its scheduler's step count and starting-noise scale, both
     set at export, not in the checkpoint)."""
     sampled = ", ".join(([f"K = {ddim_steps}"] if ddim_steps is not None else []) +
-                        ([f"s = {noise_scale:g}"] if noise_scale is not None else []))
+                        ([f"s = {initial_noise_scale:g}"] if initial_noise_scale is not None else []))
     return Variant("shipped", f"shipped default model (`{checkpoint}`, its own training budget"
                    f"{', sampled at ' + sampled if sampled else ''})", "method",
-                   kind="checkpoint", checkpoint=checkpoint, noise_scale=noise_scale, ddim_steps=ddim_steps)
+                   kind="checkpoint", checkpoint=checkpoint, initial_noise_scale=initial_noise_scale,
+                   ddim_steps=ddim_steps)
 
 
 def select(variants: list[Variant], names: str | None) -> list[Variant]:

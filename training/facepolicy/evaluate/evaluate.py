@@ -7,9 +7,9 @@ exactly as in the browser), from the exported ONNX folder or a training checkpoi
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from pathlib import Path
+
+from ..cores import passive_omp_wait
 
 UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm², abs)", 1e6),
          "ufve": ("UFVE (mm)", 1e3), "lip_jerk": ("lip jerk (m/s³)", 1.0)}
@@ -23,7 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
     p.add_argument("--stride", type=int, default=1, help="evaluate every Nth sequence (a quick, still mixed subset)")
-    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--initial-noise-scale", type=float, default=None,
+                   help="standard deviation of DDIM's starting sample (default: the model's)")
     p.add_argument("--template", default=None,
                    help="template folder for the jawOpen heuristic (default: the model's or the shipped head)")
     p.add_argument("--fit-sequences", type=int, default=60, help="training sequences used to fit the heuristic")
@@ -41,17 +43,18 @@ def markdown_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def evaluate_runtime(runtime, ds, ids, steps, seed, progress=True):
+def evaluate_runtime(runtime, ds, ids, ddim_steps, seed, progress=True, initial_noise_scale=None):
     import numpy as np
     from tqdm import tqdm
 
+    from ..contract.stream import gaussian_noise, run_stream
     from .metrics import aggregate, sequence_metrics
-    from .stream import gaussian_noise, run_stream
 
     per, clamped = [], 0
     for i, sid in enumerate(tqdm(ids, desc="model", disable=not progress)):
         seq = ds[sid]
-        res = run_stream(runtime, seq.audio, steps=steps, noise=gaussian_noise(seed + i), n_frames=len(seq.vertices))
+        res = run_stream(runtime, seq.audio, ddim_steps=ddim_steps, noise=gaussian_noise(seed + i),
+                         n_frames=len(seq.vertices), initial_noise_scale=initial_noise_scale)
         clamped += res.clamped_actions
         per.append(sequence_metrics(res.frames, seq.vertices, np.asarray(ds.template), ds.lip, ds.upper_face, ds.fps))
     out = aggregate(per)
@@ -95,38 +98,29 @@ def evaluate_baselines(ds, ids, template_asset, fit_ids):
 
 
 def run(args) -> int:
-    # Spinning OpenMP threads collapse when another process shares the cores (measured: 0.5 s ->
-    # 8.4 s per training step on 2 busy cores); passive waiting costs nothing when the cores are free.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    passive_omp_wait()
     import numpy as np
-    import torch
 
     from ..datasets import open_dataset
+    from ..files import write_json_atomic
     from ..template import SHIPPED_TEMPLATE, load_template
-    from .stream import TorchRuntime
+    from .sources import open_policy
 
-    torch.set_num_threads(args.threads)
     ds = open_dataset(args.data)
     ids = ds.ids(args.split)[:: args.stride]
     ids = ids[: args.limit] if args.limit else ids
     if not ids:
         raise SystemExit(f"{args.data}: split {args.split!r} is empty")
-    if args.model:
-        from .package import OnnxRuntime
-
-        runtime = OnnxRuntime(args.model, threads=args.threads)
-        name = f"3DFacePolicy ({Path(args.model).name})"
-        template_dir = args.template or args.model
+    runtime, kind = open_policy(args.model or args.checkpoint, args.threads)
+    if kind == "onnx":
+        name, template_dir = f"3DFacePolicy ({Path(args.model).name})", args.template or args.model
     else:
-        from .checkpoint import load_model
-
-        runtime = TorchRuntime(load_model(args.checkpoint))
-        name = f"3DFacePolicy ({args.checkpoint})"
-        template_dir = args.template or SHIPPED_TEMPLATE
+        name, template_dir = f"3DFacePolicy ({args.checkpoint})", args.template or SHIPPED_TEMPLATE
     if runtime.template.shape != np.asarray(ds.template).shape or not np.allclose(runtime.template, ds.template, atol=1e-6):
         raise SystemExit(f"{args.data}: the dataset's template is not the model's template; metrics would be meaningless")
-    steps = args.steps or runtime.cfg.inference_steps
-    results = {f"{name}, K={steps}": evaluate_runtime(runtime, ds, ids, steps, args.seed)}
+    steps = args.ddim_steps or runtime.contract.ddim_steps
+    results = {f"{name}, K={steps}": evaluate_runtime(runtime, ds, ids, steps, args.seed,
+                                                      initial_noise_scale=args.initial_noise_scale)}
     if not args.no_baselines:
         template_asset = load_template(template_dir)
         train_ids = ds.ids("train")
@@ -141,10 +135,6 @@ def run(args) -> int:
             print(f"\nvoices made by {fam}:\n")
             print(markdown_table({k: r["by_voice_family"][fam] for k, r in results.items() if fam in r.get("by_voice_family", {})}))
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps({"data": args.data, "split": args.split, "sequences": len(ids), "steps": steps,
-                                   "results": results}, indent=1) + "\n")
-        os.replace(tmp, path)
+        write_json_atomic(args.json, {"data": args.data, "split": args.split, "sequences": len(ids),
+                                      "ddim_steps": steps, "results": results})
     return 0

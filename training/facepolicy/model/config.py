@@ -2,8 +2,12 @@
 exported manifest. Two checkpoints are compatible exactly when their configs are equal."""
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
+
+from ..contract.windows import window_length
+
+# Names older checkpoints' configs use (and schema-1 manifests' provenance blocks).
+OLD_NAMES = {"n_vertices": "vertex_count", "inference_steps": "ddim_steps", "noise_scale": "initial_noise_scale"}
 
 
 @dataclass(frozen=True)
@@ -19,7 +23,7 @@ class ModelConfig:
     eps: float = 1000.0
     beta: float = 0.1
     leak: float = 0.03
-    n_vertices: int = 2694
+    vertex_count: int = 2694
     # vertex states enter the network as (x - template) * state_scale
     state_scale: float = 100.0
     # audio encoder: "scratch" (trained with the model, log-mel front end inside the graph) or
@@ -52,10 +56,10 @@ class ModelConfig:
     cond_dim: int = 128
     # diffusion
     train_timesteps: int = 100
-    inference_steps: int = 4
+    ddim_steps: int = 4
     # Standard deviation of DDIM's starting sample (a sampling temperature; 1 = the trained prior).
     # Below 1 the face is steadier: less diffusion jitter in silence, at the cost of variety.
-    noise_scale: float = 1.0
+    initial_noise_scale: float = 1.0
     # Ablations (facepolicy.report); the defaults are the paper's model (see `exportable`).
     # "action": denoise actions and accumulate them; "vertex": denoise the horizon's vertex
     # offsets from the template, (x - template) * eps, directly (the paper's "w/o action").
@@ -89,8 +93,8 @@ class ModelConfig:
             raise ValueError(f"leak must be in [0, 1), got {self.leak}")
         if self.beta <= 0 or self.eps <= 0:
             raise ValueError("eps and beta must be positive")
-        if not (0.0 < self.noise_scale <= 1.0):
-            raise ValueError(f"noise_scale must be in (0, 1], got {self.noise_scale}")
+        if not (0.0 < self.initial_noise_scale <= 1.0):
+            raise ValueError(f"initial_noise_scale must be in (0, 1], got {self.initial_noise_scale}")
         if self.audio_encoder not in ("scratch", "hubert", "whisper"):
             raise ValueError(f"audio_encoder must be 'scratch', 'hubert' or 'whisper', got {self.audio_encoder!r}")
         if self.audio_encoder == "whisper" and self.sample_rate != 16000:
@@ -118,24 +122,16 @@ class ModelConfig:
 
     @property
     def action_channels(self) -> int:
-        return self.n_vertices * 3
+        return self.vertex_count * 3
 
     @property
     def obs_dim(self) -> int:
         return 2 * self.gru_hidden
 
     @property
-    def samples_per_frame(self) -> float:
-        return self.sample_rate / self.fps
-
-    @property
     def audio_window(self) -> int:
         """Samples the audio encoder reads per policy step."""
-        return self.audio_left + math.ceil(self.horizon * self.samples_per_frame) + self.audio_right
-
-    @property
-    def mel_frames(self) -> int:
-        return 1 + (self.audio_window - self.n_fft) // self.hop
+        return window_length(self.fps, self.sample_rate, self.horizon, self.audio_left, self.audio_right)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -144,11 +140,12 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
+        """A config from to_dict(), also an older checkpoint's (its OLD_NAMES mapped)."""
+        d = {OLD_NAMES.get(k, k): v for k, v in d.items()}
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown model config keys {sorted(unknown)}")
-        d = dict(d)
         if "down_dims" in d:
             d["down_dims"] = tuple(d["down_dims"])
         return cls(**d)

@@ -3,12 +3,16 @@
 Schedule: the cosine ("squaredcos_cap_v2") betas of Nichol & Dhariwal, as diffusion policy uses,
 over T training steps. DDIM timesteps use "trailing" spacing (Lin et al., 2024): the first step
 always starts at t = T-1, where the sample is pure noise, which matters with only a few steps.
+The exporter writes the schedule, the timesteps and the final alpha-bar into the manifest; a
+runtime reads them from there (contract.manifest.Contract), never from these functions.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+FINAL_ALPHAS_CUMPROD = 1.0  # alpha-bar after the last DDIM step: the clean sample
 
 
 def cosine_betas(train_timesteps: int, max_beta: float = 0.999) -> np.ndarray:
@@ -32,21 +36,19 @@ def ddim_timesteps(train_timesteps: int, steps: int) -> list[int]:
     return [math.floor(train_timesteps - i * train_timesteps / steps + 0.5) - 1 for i in range(steps)]
 
 
-def ddim_step(sample: np.ndarray, eps_hat: np.ndarray, t: int, t_prev: int, acp: np.ndarray) -> np.ndarray:
-    """One deterministic DDIM update from timestep t to t_prev (t_prev = -1: to the clean sample,
-    alpha-bar = 1). Float32 arithmetic with float64 schedule constants cast once."""
-    a_t = np.float32(acp[t])
-    a_prev = np.float32(acp[t_prev] if t_prev >= 0 else 1.0)
+def ddim_step(sample: np.ndarray, eps_hat: np.ndarray, a_t: float, a_prev: float) -> np.ndarray:
+    """One deterministic DDIM update from alpha-bar a_t to a_prev (the final alpha-bar after the
+    last step). Float32 arithmetic with float64 schedule constants cast once."""
+    a_t, a_prev = np.float32(a_t), np.float32(a_prev)
     x0 = (sample - np.sqrt(np.float32(1) - a_t) * eps_hat) / np.sqrt(a_t)
     return (np.sqrt(a_prev) * x0 + np.sqrt(np.float32(1) - a_prev) * eps_hat).astype(np.float32)
 
 
-def ddim_sample(denoise, noise: np.ndarray, train_timesteps: int, steps: int, acp: np.ndarray | None = None) -> np.ndarray:
-    """Run K DDIM steps from `noise`; denoise(sample, t) -> predicted noise."""
-    acp = alphas_cumprod(train_timesteps) if acp is None else acp
-    ts = ddim_timesteps(train_timesteps, steps)
+def ddim_sample(denoise, noise: np.ndarray, timesteps: list[int], acp: np.ndarray,
+                final_acp: float = FINAL_ALPHAS_CUMPROD) -> np.ndarray:
+    """Run the DDIM steps `timesteps` (descending) from `noise`; denoise(sample, t) -> predicted noise."""
     x = noise.astype(np.float32)
-    for i, t in enumerate(ts):
-        t_prev = ts[i + 1] if i + 1 < len(ts) else -1
-        x = ddim_step(x, denoise(x, t), t, t_prev, acp)
+    for i, t in enumerate(timesteps):
+        a_prev = acp[timesteps[i + 1]] if i + 1 < len(timesteps) else final_acp
+        x = ddim_step(x, denoise(x, t), acp[t], a_prev)
     return x

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from .config import ModelConfig
-from .model import FacePolicy
+from .face_policy import FacePolicy
 
 
 class CheckpointError(ValueError):
@@ -49,7 +49,7 @@ def load_model(path: str | Path, use_ema: bool = True, expected: ModelConfig | N
     cfg = ModelConfig.from_dict(state["config"])
     if expected is not None:
         check_config(path, cfg, expected)
-    model = FacePolicy(cfg, torch.zeros(cfg.n_vertices, 3))
+    model = FacePolicy(cfg, torch.zeros(cfg.vertex_count, 3))
     weights = state.get("ema") if use_ema and state.get("ema") is not None else state["model"]
     missing, unexpected = model.load_state_dict(weights, strict=False)
     if missing or unexpected:

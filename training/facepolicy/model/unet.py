@@ -13,7 +13,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .config import ModelConfig
 
 
 class SinusoidalStepEmbedding(nn.Module):
@@ -58,19 +57,22 @@ class ConditionalResidualBlock1D(nn.Module):
 
 class ConditionalUnet1D(nn.Module):
     """(noisy actions (B, H, C_act), step (B,), observation (B, H, obs_dim)) -> (B, H, C_act),
-    the network's estimate of the clean actions."""
+    the network's estimate of the clean actions. proj_dim: the width right after/before the
+    C_act-channel 1x1 projections; down_dims: the widths of the U-Net's levels."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, action_dim: int, obs_dim: int, horizon: int, proj_dim: int = 64,
+                 down_dims: tuple[int, ...] = (128, 192), kernel_size: int = 5, n_groups: int = 8,
+                 step_embed_dim: int = 64, cond_dim: int = 128):
         super().__init__()
-        k, g = cfg.kernel_size, cfg.n_groups
-        e = cfg.step_embed_dim
+        k, g = kernel_size, n_groups
+        e = step_embed_dim
         self.step_embed = nn.Sequential(SinusoidalStepEmbedding(e), nn.Linear(e, 4 * e), nn.Mish(), nn.Linear(4 * e, e))
-        self.obs_embed = nn.Sequential(nn.Linear(cfg.horizon * cfg.obs_dim, cfg.cond_dim), nn.Mish())
-        cond = e + cfg.cond_dim
-        self.in_proj = nn.Conv1d(cfg.action_channels, cfg.action_proj, 1)
-        self.local_cond = nn.Conv1d(cfg.obs_dim, cfg.action_proj, 1)
+        self.obs_embed = nn.Sequential(nn.Linear(horizon * obs_dim, cond_dim), nn.Mish())
+        cond = e + cond_dim
+        self.in_proj = nn.Conv1d(action_dim, proj_dim, 1)
+        self.local_cond = nn.Conv1d(obs_dim, proj_dim, 1)
 
-        dims = [cfg.action_proj, *cfg.down_dims]
+        dims = [proj_dim, *down_dims]
         self.down = nn.ModuleList()
         for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
             last = i == len(dims) - 2
@@ -89,8 +91,8 @@ class ConditionalUnet1D(nn.Module):
                 ConditionalResidualBlock1D(b, b, cond, k, g),
                 nn.ConvTranspose1d(b, b, 4, stride=2, padding=1),
             ]))
-        self.final = nn.Sequential(Conv1dBlock(dims[1], cfg.action_proj, k, g))
-        self.out_proj = nn.Conv1d(cfg.action_proj, cfg.action_channels, 1)
+        self.final = nn.Sequential(Conv1dBlock(dims[1], proj_dim, k, g))
+        self.out_proj = nn.Conv1d(proj_dim, action_dim, 1)
         # Start at "predict no motion": the first steps of training then see sensible reconstructions.
         nn.init.zeros_(self.out_proj.weight)
         nn.init.zeros_(self.out_proj.bias)

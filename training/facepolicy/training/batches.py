@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import actions as A
-from .config import ModelConfig
-from .windows import audio_window, first_horizon_frame, padded_states
+from ..contract import actions as A
+from ..model.config import ModelConfig
+from ..contract.windows import audio_window, first_horizon_frame, padded_states
 
 
 def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vertices: np.ndarray,

@@ -15,10 +15,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from . import actions as A
+from ..contract import actions as A
+from ..contract.ddim import alphas_cumprod
+from ..contract.windows import feature_positions
 from .config import ModelConfig
-from .diffusion import alphas_cumprod
-from .encoders import Perception, make_audio_encoder
+from .encoders import AudioEncoder, HubertAudioEncoder, Perception, WhisperAudioEncoder
 from .unet import ConditionalUnet1D
 
 LOSS_WEIGHTS = {"diff": 1.0, "rec": 2.0, "vel": 0.5}  # the ModelConfig defaults (loss_diff, loss_rec, loss_vel)
@@ -30,19 +31,20 @@ class FacePolicy(nn.Module):
         """lip: the dataset's lip-region vertex indices, needed only to train with cfg.loss_lip > 0."""
         super().__init__()
         template = torch.as_tensor(np.asarray(template, np.float32))
-        if template.shape != (cfg.n_vertices, 3):
-            raise ValueError(f"template has shape {tuple(template.shape)}, config expects ({cfg.n_vertices}, 3)")
-        if lip is not None and len(lip) and (int(np.min(lip)) < 0 or int(np.max(lip)) >= cfg.n_vertices):
-            raise ValueError(f"lip vertex indices reach {int(np.max(lip))}, outside the {cfg.n_vertices} vertices")
+        if template.shape != (cfg.vertex_count, 3):
+            raise ValueError(f"template has shape {tuple(template.shape)}, config expects ({cfg.vertex_count}, 3)")
+        if lip is not None and len(lip) and (int(np.min(lip)) < 0 or int(np.max(lip)) >= cfg.vertex_count):
+            raise ValueError(f"lip vertex indices reach {int(np.max(lip))}, outside the {cfg.vertex_count} vertices")
         self.cfg = cfg
         self.register_buffer("template", template)
         # Not persistent: a loss detail, so checkpoints and exported graphs stay the same.
         self.register_buffer("lip", torch.as_tensor(np.asarray(lip if lip is not None else [], np.int64)),
                              persistent=False)
         self.register_buffer("acp", torch.tensor(alphas_cumprod(cfg.train_timesteps), dtype=torch.float32))
-        self.audio_encoder = make_audio_encoder(cfg)
-        self.perception = Perception(cfg, template)
-        self.denoiser = ConditionalUnet1D(cfg)
+        self.audio_encoder = audio_encoder(cfg)
+        self.perception = Perception(template, cfg.audio_dim, cfg.state_dim, cfg.gru_hidden, cfg.state_scale)
+        self.denoiser = ConditionalUnet1D(cfg.action_channels, cfg.obs_dim, cfg.horizon, cfg.action_proj, cfg.down_dims,
+                                          cfg.kernel_size, cfg.n_groups, cfg.step_embed_dim, cfg.cond_dim)
         self.viseme_head = nn.Linear(cfg.audio_dim, cfg.n_visemes)
 
     # --- the three exported graphs -----------------------------------------------------------
@@ -93,9 +95,9 @@ class FacePolicy(nn.Module):
         # Vertices from the predicted clean actions, accumulated from the true x^{n_0};
         # errors measured in units of 1/eps metres so that the loss weights mean what they say.
         if cfg.representation == "vertex":  # ablation: the prediction is the offsets themselves
-            pred = self.template + x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3) / cfg.eps
+            pred = self.template + x0_hat.view(b, cfg.horizon, cfg.vertex_count, 3) / cfg.eps
         else:
-            pred = A.accumulate_torch(batch["start"], x0_hat.view(b, cfg.horizon, cfg.n_vertices, 3),
+            pred = A.accumulate_torch(batch["start"], x0_hat.view(b, cfg.horizon, cfg.vertex_count, 3),
                                       self.template, cfg.eps, cfg.beta, cfg.leak)
         target = batch["targets"]
         l_rec = (((pred - target) * cfg.eps) ** 2).mean()
@@ -127,6 +129,16 @@ class FacePolicy(nn.Module):
             total = total + viseme_weight * out["viseme"]
         out["total"] = total
         return out
+
+
+def audio_encoder(cfg: ModelConfig) -> nn.Module:
+    """The config's audio encoder: raw window (B, W) -> one feature per horizon frame (B, H, audio_dim)."""
+    args = (cfg.audio_window, feature_positions(cfg), cfg.audio_dim)
+    if cfg.audio_encoder == "hubert":
+        return HubertAudioEncoder(cfg.hubert_dir, *args, frozen=cfg.hubert_frozen)
+    if cfg.audio_encoder == "whisper":
+        return WhisperAudioEncoder(*args, frozen=cfg.whisper_frozen, int8=cfg.whisper_int8)
+    return AudioEncoder(*args, cfg.sample_rate, cfg.n_fft, cfg.hop, cfg.n_mels, cfg.audio_channels)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -7,8 +7,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .config import ModelConfig
-from .windows import feature_positions
 
 
 def mel_filterbank(sample_rate: int, n_fft: int, n_mels: int, f_min: float = 20.0, f_max: float | None = None) -> np.ndarray:
@@ -30,9 +28,9 @@ class LogMel(nn.Module):
     exports to any ONNX runtime without STFT support. Frames are not centred: frame m covers
     samples [m*hop, m*hop + n_fft)."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, sample_rate: int, n_fft: int, hop: int, n_mels: int):
         super().__init__()
-        n = cfg.n_fft
+        n = n_fft
         bins = n // 2 + 1
         t = np.arange(n)
         window = 0.5 - 0.5 * np.cos(2 * np.pi * t / n)  # periodic Hann
@@ -40,8 +38,8 @@ class LogMel(nn.Module):
         cos = np.cos(2 * np.pi * k * t / n) * window
         sin = -np.sin(2 * np.pi * k * t / n) * window
         self.register_buffer("dft", torch.tensor(np.concatenate([cos, sin])[:, None, :], dtype=torch.float32))
-        self.register_buffer("mel", torch.tensor(mel_filterbank(cfg.sample_rate, n, cfg.n_mels)))
-        self.hop = cfg.hop
+        self.register_buffer("mel", torch.tensor(mel_filterbank(sample_rate, n, n_mels)))
+        self.hop = hop
         self.bins = bins
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, S) -> (B, n_mels, M)
@@ -82,20 +80,25 @@ class DilatedBlock(nn.Module):
 class AudioEncoder(nn.Module):
     """Raw 16 kHz samples of one policy step's window -> one feature per horizon frame.
     Log-mel (100 fps) -> convs (stride 2 to 50 fps, dilations for ~+-150 ms context) ->
-    linear interpolation to the frame centres -> linear projection."""
+    linear interpolation to the frame centres -> linear projection.
 
-    def __init__(self, cfg: ModelConfig):
+    window: samples per input; positions: (H,) where each output feature is centred, in samples
+    from the window start (contract.windows.feature_positions)."""
+
+    def __init__(self, window: int, positions: np.ndarray, out_dim: int, sample_rate: int = 16000,
+                 n_fft: int = 400, hop: int = 160, n_mels: int = 64, channels: int = 128):
         super().__init__()
-        c = cfg.audio_channels
-        self.logmel = LogMel(cfg)
-        self.conv_in = nn.Conv1d(cfg.n_mels, c, 3, padding=1)
+        c = channels
+        self.logmel = LogMel(sample_rate, n_fft, hop, n_mels)
+        self.conv_in = nn.Conv1d(n_mels, c, 3, padding=1)
         self.down = nn.Conv1d(c, c, 3, stride=2, padding=1)
         self.blocks = nn.Sequential(*[DilatedBlock(c, d) for d in (1, 2, 4, 1)])
-        n_down = (cfg.mel_frames - 1) // 2 + 1
+        mel_frames = 1 + (window - n_fft) // hop
+        n_down = (mel_frames - 1) // 2 + 1
         # Mel frame m is centred at sample m*hop + n_fft/2; after the stride-2 conv, index j sits at m = 2j.
-        pos = (feature_positions(cfg) - cfg.n_fft / 2) / cfg.hop / 2
+        pos = (positions - n_fft / 2) / hop / 2
         self.register_buffer("to_frames", torch.tensor(interpolation_matrix(pos, n_down)))
-        self.proj = nn.Linear(c, cfg.audio_dim)
+        self.proj = nn.Linear(c, out_dim)
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, W) -> (B, H, audio_dim)
         x = self.logmel(audio)
@@ -114,25 +117,25 @@ class HubertAudioEncoder(nn.Module):
 
     RECEPTIVE, STRIDE = 400, 320
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, folder: str, window: int, positions: np.ndarray, out_dim: int, frozen: bool = True):
         super().__init__()
         from pathlib import Path
 
         from transformers import HubertModel
 
-        folder = Path(cfg.hubert_dir)
+        folder = Path(folder)
         if not (folder / "config.json").is_file():
             raise FileNotFoundError(f"{folder}: no HuBERT model here (config.json missing); HuBERT weights are "
                                     "never downloaded: put a transformers HubertModel folder there")
         self.hubert = HubertModel.from_pretrained(str(folder), local_files_only=True)
         self.hubert.config.apply_spec_augment = False  # the window is short; no time masking
-        if cfg.hubert_frozen:
+        if frozen:
             self.hubert.requires_grad_(False)
-        n_frames = (cfg.audio_window - self.RECEPTIVE) // self.STRIDE + 1
-        pos = (feature_positions(cfg) - self.RECEPTIVE / 2) / self.STRIDE
+        n_frames = (window - self.RECEPTIVE) // self.STRIDE + 1
+        pos = (positions - self.RECEPTIVE / 2) / self.STRIDE
         self.register_buffer("to_frames", torch.tensor(interpolation_matrix(pos, n_frames)))
-        self.proj = nn.Linear(self.hubert.config.hidden_size, cfg.audio_dim)
-        self.frozen = cfg.hubert_frozen
+        self.proj = nn.Linear(self.hubert.config.hidden_size, out_dim)
+        self.frozen = frozen
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, W) -> (B, H, audio_dim)
         if self.frozen:
@@ -145,23 +148,24 @@ class WhisperAudioEncoder(nn.Module):
     """Whisper tiny.en's pretrained encoder (whisper.py) behind the same boundary: it reads exactly
     the step's window (positions 0..n-1, as in training), its 50 fps frame j is centred at sample
     320 j; features are interpolated to the frame centres and projected. Frozen by default: then
-    only the projection (and everything after it) trains."""
+    only the projection (and everything after it) trains. int8: round its weights to the int8
+    grid they are exported on (model/rounding.py)."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, window: int, positions: np.ndarray, out_dim: int, frozen: bool = True, int8: bool = False):
         super().__init__()
         from .whisper import FRAME_STRIDE, WIDTH, WhisperEncoder
 
-        self.whisper = WhisperEncoder(cfg.audio_window).load_ctranslate2()
-        if cfg.whisper_int8:
-            from .int8_weights import round_weights_to_int8
+        self.whisper = WhisperEncoder(window).load_ctranslate2()
+        if int8:
+            from .rounding import round_weights_to_int8
 
             round_weights_to_int8(self.whisper)
-        self.frozen = cfg.whisper_frozen
+        self.frozen = frozen
         if self.frozen:
             self.whisper.requires_grad_(False)
-        pos = feature_positions(cfg) / FRAME_STRIDE
+        pos = positions / FRAME_STRIDE
         self.register_buffer("to_frames", torch.tensor(interpolation_matrix(pos, self.whisper.n_frames)))
-        self.proj = nn.Linear(WIDTH, cfg.audio_dim)
+        self.proj = nn.Linear(WIDTH, out_dim)
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, W) -> (B, H, audio_dim)
         if self.frozen:
@@ -173,24 +177,17 @@ class WhisperAudioEncoder(nn.Module):
         return self.proj(torch.einsum("hm,bmc->bhc", self.to_frames, hidden))
 
 
-def make_audio_encoder(cfg: ModelConfig) -> nn.Module:
-    if cfg.audio_encoder == "hubert":
-        return HubertAudioEncoder(cfg)
-    if cfg.audio_encoder == "whisper":
-        return WhisperAudioEncoder(cfg)
-    return AudioEncoder(cfg)
-
-
 class StateEncoder(nn.Module):
     """The paper's lightweight vertex encoder: linear (per frame) -> temporal conv -> max-pool.
     The last frame's features are kept beside the pooled ones: the next action starts from it."""
 
-    def __init__(self, cfg: ModelConfig, template: torch.Tensor):
+    def __init__(self, template: torch.Tensor, dim: int, scale: float):
+        """template (V, 3): states enter as (x - template) * scale."""
         super().__init__()
         self.register_buffer("template", template.reshape(1, 1, -1).float())
-        self.scale = cfg.state_scale
-        self.linear = nn.Linear(cfg.action_channels, cfg.state_dim)
-        self.conv = nn.Conv1d(cfg.state_dim, cfg.state_dim, 3, padding=1)
+        self.scale = scale
+        self.linear = nn.Linear(template.numel(), dim)
+        self.conv = nn.Conv1d(dim, dim, 3, padding=1)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:  # (B, N_obs, V, 3) -> (B, 2*state_dim)
         b, n = states.shape[:2]
@@ -202,13 +199,13 @@ class StateEncoder(nn.Module):
 
 class Perception(nn.Module):
     """States + audio features -> observation (B, H, obs_dim): every horizon frame's audio feature
-    next to the state summary, through a bidirectional GRU and LayerNorm."""
+    next to the state summary, through a bidirectional GRU and LayerNorm: obs_dim = 2 * gru_hidden."""
 
-    def __init__(self, cfg: ModelConfig, template: torch.Tensor):
+    def __init__(self, template: torch.Tensor, audio_dim: int, state_dim: int, gru_hidden: int, state_scale: float):
         super().__init__()
-        self.state = StateEncoder(cfg, template)
-        self.gru = nn.GRU(cfg.audio_dim + 2 * cfg.state_dim, cfg.gru_hidden, batch_first=True, bidirectional=True)
-        self.norm = nn.LayerNorm(cfg.obs_dim)
+        self.state = StateEncoder(template, state_dim, state_scale)
+        self.gru = nn.GRU(audio_dim + 2 * state_dim, gru_hidden, batch_first=True, bidirectional=True)
+        self.norm = nn.LayerNorm(2 * gru_hidden)
 
     def forward(self, states: torch.Tensor, audio_features: torch.Tensor) -> torch.Tensor:
         s = self.state(states)

@@ -12,7 +12,6 @@ checkpoint. A GPU is used when there is one. Multi-GPU / multi-process:
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -21,39 +20,10 @@ import threading
 import time
 from pathlib import Path
 
+from .config import TrainConfig, add_arguments, from_args  # noqa: F401  (add_arguments: the CLI's)
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="dataset folder (generated corpus, VOCASET or BIWI layout)")
-    p.add_argument("--out", required=True, help="run folder for checkpoints and logs, e.g. runs/default")
-    p.add_argument("--config", default=None, help="JSON file of model config overrides (see policy/config.py)")
-    p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
-    p.add_argument("--steps", type=int, default=20000, help="planned optimiser steps (the lr schedule spans them)")
-    p.add_argument("--minutes", type=float, default=None,
-                   help="training-time budget: the lr schedule runs on elapsed training time instead of steps, "
-                        "so a slower or busier machine trains fewer steps but still finishes on time")
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--lr", type=float, default=1e-4)
-    p.add_argument("--lr-min", type=float, default=1e-6)
-    p.add_argument("--warmup", type=int, default=100)
-    p.add_argument("--weight-decay", type=float, default=1e-6)
-    p.add_argument("--ema-decay", type=float, default=0.999)
-    p.add_argument("--viseme-weight", type=float, default=0.5, help="weight of the auxiliary viseme loss (0 = off)")
-    p.add_argument("--augment", type=float, default=0.8, help="probability that a drawn sequence is augmented")
-    p.add_argument("--silence-pad", type=float, default=0.0,
-                   help="probability that a drawn sequence gets 0.2-1.5 s of silence before and/or after it, "
-                        "the face at rest there (teaches rest in silence and noise; 0 = off)")
-    p.add_argument("--state-noise", type=float, default=0.2,
-                   help="perturb observed states by up to this fraction of another example's offset")
-    p.add_argument("--pool", type=int, default=96, help="sequences held in memory for drawing windows")
-    p.add_argument("--refresh", type=int, default=4, help="pool sequences replaced per step")
-    p.add_argument("--val-every", type=int, default=250)
-    p.add_argument("--ckpt-every", type=int, default=250)
-    p.add_argument("--log-every", type=int, default=25)
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 leaves a core to the data thread)")
-    p.add_argument("--stop-after", type=int, default=None,
-                   help="leave after this many steps in this process, checkpointed (continue with --resume)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda")
+# Written beside the checkpoints; `facepolicy export` embeds it as the manifest's `training` block.
+TRAINING_INFO = "training-info.json"
 
 
 class NonFiniteLoss(RuntimeError):
@@ -68,34 +38,75 @@ def lr_at(step: int, progress: float, lr: float, lr_min: float, warmup: int) -> 
 
 
 def run(args) -> int:
-    # Spinning OpenMP threads collapse when another process shares the cores (measured: 0.5 s ->
-    # 8.4 s per training step on 2 busy cores); passive waiting costs nothing when the cores are free.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from ..cores import passive_omp_wait
+
+    passive_omp_wait()
     from ..datasets import open_dataset
 
-    return train(open_dataset(args.data), args)
+    tc = from_args(args)
+    return train(open_dataset(tc.data), tc)
 
 
-def train(ds, args) -> int:
-    """The training loop on an opened FaceDataset (run() opens args.data)."""
+def training_info(tc: TrainConfig, cfg, step: int, trained_s: float, final_val: dict | None) -> dict:
+    """The manifest's `training` block: what this run did."""
+    schedule = f"cosine over the {tc.minutes:g}-minute training-time budget" if tc.minutes else f"cosine over {tc.steps} steps"
+    info = {"data": tc.data, "steps": step, "trained_minutes": round(trained_s / 60, 1), "batch_size": tc.batch_size,
+            "lr": [tc.lr, tc.lr_min], "schedule": f"linear warmup {tc.warmup} steps, {schedule}",
+            "ema_decay": tc.ema_decay, "viseme_weight": tc.viseme_weight, "augment": tc.augment,
+            "silence_pad": tc.silence_pad, "state_noise": tc.state_noise, "seed": tc.seed,
+            "audio_encoder": cfg.audio_encoder}
+    if final_val:
+        info["final_val"] = {k: (round(v, 5) if isinstance(v, float) else v) for k, v in final_val.items() if k != "kind"}
+    return info
+
+
+def plot_losses(out: Path) -> None:
+    """loss.png of the run folder: the train and validation curves of metrics.jsonl."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for kind, style in (("train", "-"), ("val", "o-")):
+        r = [x for x in rows if x["kind"] == kind]
+        for key in ("total", "diff", "rec", "vel", "lip", "viseme"):
+            pts = [(x["step"], x[key]) for x in r if key in x]
+            if pts:
+                ax.plot(*zip(*pts), style, label=f"{kind} {key}", markersize=3, linewidth=1)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = out / "loss.tmp.png"
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, out / "loss.png")
+
+
+def train(ds, tc: TrainConfig) -> int:
+    """The training loop on an opened FaceDataset (run() opens tc.data)."""
     import numpy as np
     import torch
     import torch.distributed as dist
     from tqdm import tqdm
 
     from ..datasets import augment, pad_with_silence
+    from ..files import write_json_atomic
+    from ..model.checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
+    from ..model.config import ModelConfig
+    from ..model.face_policy import FacePolicy, count_parameters
     from .batches import SequencePool
-    from .checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
-    from .config import ModelConfig
-    from .model import FacePolicy, count_parameters
 
     # --- processes and devices --------------------------------------------------------------
     ddp = "WORLD_SIZE" in os.environ  # set by torchrun, also for a single process
     rank = int(os.environ.get("RANK", "0"))
-    if args.device == "auto":
+    if tc.device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     else:
-        device = args.device
+        device = tc.device
     if ddp:
         dist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
         if device == "cuda":
@@ -103,19 +114,18 @@ def train(ds, args) -> int:
             torch.cuda.set_device(local)
             device = f"cuda:{local}"
     main_process = rank == 0
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed + rank)
-    rng = np.random.default_rng(args.seed + 1000 * rank)
+    torch.set_num_threads(tc.threads)
+    torch.manual_seed(tc.seed + rank)
+    rng = np.random.default_rng(tc.seed + 1000 * rank)
 
-    out = Path(args.out)
+    out = Path(tc.out)
     out.mkdir(parents=True, exist_ok=True)
-    overrides = json.loads(Path(args.config).read_text()) if args.config else {}
-    cfg = ModelConfig.from_dict({**ModelConfig(n_vertices=len(ds.template), fps=float(ds.fps),
-                                               sample_rate=int(ds.sample_rate)).to_dict(), **overrides})
+    cfg = ModelConfig.from_dict({**ModelConfig(vertex_count=len(ds.template), fps=float(ds.fps),
+                                               sample_rate=int(ds.sample_rate)).to_dict(), **tc.model})
     template = np.asarray(ds.template, np.float32)
     train_ids, val_ids = ds.ids("train"), ds.ids("val")
     if not train_ids:
-        raise SystemExit(f"{args.data}: the train split is empty")
+        raise SystemExit(f"{tc.data}: the train split is empty")
 
     model = FacePolicy(cfg, template, ds.lip).to(device)
     ema = FacePolicy(cfg, template, ds.lip).to(device)
@@ -123,13 +133,13 @@ def train(ds, args) -> int:
     ema.requires_grad_(False)
     decay_params = [p for n, p in model.named_parameters() if p.dim() >= 2]
     other_params = [p for n, p in model.named_parameters() if p.dim() < 2]
-    opt = torch.optim.AdamW([{"params": decay_params, "weight_decay": args.weight_decay},
-                             {"params": other_params, "weight_decay": 0.0}], lr=args.lr, betas=(0.95, 0.999))
-    step, total_steps, best_val = 0, args.steps, float("inf")
-    budget_s = args.minutes * 60 if args.minutes else None
+    opt = torch.optim.AdamW([{"params": decay_params, "weight_decay": tc.weight_decay},
+                             {"params": other_params, "weight_decay": 0.0}], lr=tc.lr, betas=(0.95, 0.999))
+    step, total_steps, best_val = 0, tc.steps, float("inf")
+    budget_s = tc.minutes * 60 if tc.minutes else None
     trained_s = 0.0  # training time so far, across resumptions
     last = out / "last.pt"
-    if args.resume:
+    if tc.resume:
         state = read_checkpoint(last)
         check_config(last, ModelConfig.from_dict(state["config"]), cfg)
         model.load_state_dict(state["model"])
@@ -147,26 +157,26 @@ def train(ds, args) -> int:
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True) if ddp else model
 
     if main_process:
-        (out / "config.json").write_text(json.dumps({"model": cfg.to_dict(), "train": vars(args)}, indent=1) + "\n")
+        (out / "config.json").write_text(json.dumps({"model": cfg.to_dict(), "train": tc.to_dict()}, indent=1) + "\n")
         print(f"model: {count_parameters(model) / 1e6:.2f} M parameters; train {len(train_ids)} / val {len(val_ids)} sequences; "
               f"device {device}{' x%d (DDP)' % dist.get_world_size() if ddp else ''}")
 
     # --- data: a background thread keeps a queue of ready batches ---------------------------------
     def load(seq_id, r):
         seq = ds[seq_id]
-        if args.silence_pad > 0 and r.random() < args.silence_pad:  # no draw when off: old recipes replay exactly
+        if tc.silence_pad > 0 and r.random() < tc.silence_pad:  # no draw when off: old recipes replay exactly
             seq = pad_with_silence(seq, r, ds.template, sample_rate=ds.sample_rate, fps=ds.fps)
-        return augment(seq, r) if r.random() < args.augment else seq
+        return augment(seq, r) if r.random() < tc.augment else seq
 
-    pool = SequencePool(load, train_ids, args.pool, rng)
+    pool = SequencePool(load, train_ids, tc.pool, rng)
     batches: queue.Queue = queue.Queue(maxsize=4)
     stop = threading.Event()
 
     def producer():
         while not stop.is_set():
             try:
-                pool.refresh(args.refresh)
-                batches.put(pool.batch(cfg, template, args.batch_size))
+                pool.refresh(tc.refresh)
+                batches.put(pool.batch(cfg, template, tc.batch_size))
             except Exception as exc:  # surface data errors in the training loop
                 batches.put(exc)
                 return
@@ -180,7 +190,7 @@ def train(ds, args) -> int:
     val_batches = []
     if val_ids:
         vpool = SequencePool(lambda i, r: ds[i], val_ids, min(64, 4 * len(val_ids)), np.random.default_rng(12345))
-        val_batches = [vpool.batch(cfg, template, args.batch_size) for _ in range(4)]
+        val_batches = [vpool.batch(cfg, template, tc.batch_size) for _ in range(4)]
 
     def validate(m) -> dict:
         m.eval()
@@ -188,7 +198,7 @@ def train(ds, args) -> int:
         sums: dict[str, float] = {}
         with torch.no_grad():
             for vb in val_batches:
-                for k, v in m.losses(to_device(vb), args.viseme_weight, generator=g).items():
+                for k, v in m.losses(to_device(vb), tc.viseme_weight, generator=g).items():
                     sums[k] = sums.get(k, 0.0) + float(v) / len(val_batches)
         m.train()
         return sums
@@ -197,31 +207,8 @@ def train(ds, args) -> int:
         save_checkpoint(path, {"config": cfg.to_dict(), "model": model.state_dict(), "ema": ema.state_dict(),
                                "optimizer": opt.state_dict(), "step": step, "total_steps": total_steps,
                                "budget_s": budget_s, "trained_s": trained_s,
-                               "best_val": best_val, "numpy_rng": rng.bit_generator.state, "train_args": vars(args)})
-
-    def plot():
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for kind, style in (("train", "-"), ("val", "o-")):
-            r = [x for x in rows if x["kind"] == kind]
-            for key in ("total", "diff", "rec", "vel", "lip", "viseme"):
-                pts = [(x["step"], x[key]) for x in r if key in x]
-                if pts:
-                    ax.plot(*zip(*pts), style, label=f"{kind} {key}", markersize=3, linewidth=1)
-        ax.set_yscale("log")
-        ax.set_xlabel("step")
-        ax.legend(fontsize=7, ncol=2)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        tmp = out / "loss.tmp.png"
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, out / "loss.png")
+                               "best_val": best_val, "numpy_rng": rng.bit_generator.state, "train_args": tc.to_dict()})
+        write_json_atomic(out / TRAINING_INFO, training_info(tc, cfg, step, trained_s, last_val))
 
     def log(row: dict):
         with open(out / "metrics.jsonl", "a") as f:
@@ -232,6 +219,7 @@ def train(ds, args) -> int:
     t_start = time.time()
     running: dict[str, float] = {}
     steps_here = 0
+    last_val = None  # the latest validation losses, for the training info
     if main_process and val_batches and step == 0:
         log({"kind": "val", "step": 0, **validate(ema)})
     def finished() -> bool:
@@ -243,7 +231,7 @@ def train(ds, args) -> int:
     def progress() -> float:
         if budget_s:
             return trained_s / budget_s
-        return (step - args.warmup) / max(1, total_steps - args.warmup)
+        return (step - tc.warmup) / max(1, total_steps - tc.warmup)
 
     bar = tqdm(total=None if budget_s else total_steps, initial=step, disable=not main_process, dynamic_ncols=True)
     t_last = time.time()
@@ -253,22 +241,22 @@ def train(ds, args) -> int:
             if isinstance(item, Exception):
                 raise item
             batch = to_device(item)
-            if args.state_noise > 0:
+            if tc.state_noise > 0:
                 # Closed loop, the observed states are the model's own: teach it not to trust them blindly.
                 offs = batch["states"] - model.template
-                u = torch.rand(offs.shape[0], 1, 1, 1, device=device) * args.state_noise
+                u = torch.rand(offs.shape[0], 1, 1, 1, device=device) * tc.state_noise
                 batch["states"] = batch["states"] + u * offs.roll(1, dims=0)
-            lr = lr_at(step, progress(), args.lr, args.lr_min, args.warmup)
+            lr = lr_at(step, progress(), tc.lr, tc.lr_min, tc.warmup)
             for group in opt.param_groups:
                 group["lr"] = lr
-            losses = net(batch, args.viseme_weight)
+            losses = net(batch, tc.viseme_weight)
             if not torch.isfinite(losses["total"]):
                 raise NonFiniteLoss(f"non-finite loss at step {step} ({ {k: v.item() for k, v in losses.items()} })")
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
-            decay = min(args.ema_decay, (1 + step) / (10 + step))
+            decay = min(tc.ema_decay, (1 + step) / (10 + step))
             with torch.no_grad():
                 for pe, pm in zip(ema.parameters(), model.parameters()):
                     pe.lerp_(pm, 1 - decay)
@@ -283,19 +271,20 @@ def train(ds, args) -> int:
             trained_s += now - t_last
             t_last = now
             last_step = finished()
-            if main_process and step % args.log_every == 0:
+            if main_process and step % tc.log_every == 0:
                 row = {"kind": "train", "step": step, "lr": lr, "trained_s": round(trained_s, 1),
-                       **{k: v / args.log_every for k, v in running.items()}}
+                       **{k: v / tc.log_every for k, v in running.items()}}
                 running = {}
                 log(row)
                 bar.set_postfix(loss=f"{row['total']:.4f}", lr=f"{lr:.2e}")
-            if main_process and (step % args.val_every == 0 or last_step) and val_batches:
+            if main_process and (step % tc.val_every == 0 or last_step) and val_batches:
                 v = validate(ema)
+                last_val = {"step": step, **v}
                 log({"kind": "val", "step": step, **v})
                 best_val = min(best_val, v["total"])
-                plot()
-            leaving = args.stop_after is not None and steps_here >= args.stop_after
-            if main_process and (step % args.ckpt_every == 0 or last_step or leaving):
+                plot_losses(out)
+            leaving = tc.stop_after is not None and steps_here >= tc.stop_after
+            if main_process and (step % tc.ckpt_every == 0 or last_step or leaving):
                 save(last)
             if leaving:
                 break

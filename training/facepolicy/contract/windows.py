@@ -1,5 +1,5 @@
 """The one indexing convention of a policy step, used by training, evaluation, the reference
-streaming loop and (through the manifest) the browser.
+streaming loop, export and (through the manifest) the browser.
 
 Frame n is the face at time n / fps; x^0 is the neutral template, and so is every x^n with n < 0.
 Action a^n moves x^n to x^{n+1} and belongs to the audio around time (n + 1/2) / fps.
@@ -12,6 +12,9 @@ A policy step at current frame c (c = 0, N_act, 2 N_act, ...) knows x^{c-N_obs+1
   - audio           samples [s0, s0 + W) with s0 = round(n_0 * sr / fps) - audio_left and
                     W = audio_window; samples outside the input are zeros
 Horizon frame h's audio feature is centred at window sample audio_left + (h + 1/2) * sr / fps.
+
+Every function takes `w`: anything with the window fields (fps, sample_rate, horizon, n_obs,
+n_act, audio_left, audio_window): a contract.manifest.Contract or a model.config.ModelConfig.
 """
 from __future__ import annotations
 
@@ -19,46 +22,64 @@ import math
 
 import numpy as np
 
-from .config import ModelConfig
+
+def window_length(fps: float, sample_rate: int, horizon: int, audio_left: int, audio_right: int) -> int:
+    """W = audio_left + ceil(H * sample_rate / fps) + audio_right: samples one step reads."""
+    return audio_left + math.ceil(horizon * sample_rate / fps) + audio_right
 
 
-def first_horizon_frame(cfg: ModelConfig, c: int) -> int:
-    return c - (cfg.n_obs - 1)
+def lookahead_samples(w) -> int:
+    """Audio a step needs after the time of its first emitted frame (manifest `windows.lookahead_samples`)."""
+    return w.audio_window - w.audio_left - math.floor(w.n_obs * w.sample_rate / w.fps)
 
 
-def audio_window_start(cfg: ModelConfig, c: int) -> int:
+def first_horizon_frame(w, c: int) -> int:
+    return c - (w.n_obs - 1)
+
+
+def audio_window_start(w, c: int) -> int:
     # Python's round() rounds halves to even; floor(x + 0.5) is what every runtime can reproduce.
-    return math.floor(first_horizon_frame(cfg, c) * cfg.samples_per_frame + 0.5) - cfg.audio_left
+    return math.floor(first_horizon_frame(w, c) * w.sample_rate / w.fps + 0.5) - w.audio_left
 
 
-def audio_window(cfg: ModelConfig, audio: np.ndarray, c: int) -> np.ndarray:
+def audio_window(w, audio: np.ndarray, c: int) -> np.ndarray:
     """The step's audio samples, zero outside [0, len(audio))."""
-    start = audio_window_start(cfg, c)
-    out = np.zeros(cfg.audio_window, np.float32)
-    lo, hi = max(start, 0), min(start + cfg.audio_window, len(audio))
+    start = audio_window_start(w, c)
+    out = np.zeros(w.audio_window, np.float32)
+    lo, hi = max(start, 0), min(start + w.audio_window, len(audio))
     if hi > lo:
         out[lo - start:hi - start] = audio[lo:hi]
     return out
 
 
-def frames_for_samples(cfg: ModelConfig, n_samples: int) -> int:
+def frames_for_samples(w, n_samples: int) -> int:
     """Output frames for an input of n_samples: x^0 .. x^{T-1} with T = ceil(n * fps / sr)."""
-    return max(1, math.ceil(n_samples * cfg.fps / cfg.sample_rate - 1e-9))
+    return max(1, math.ceil(n_samples * w.fps / w.sample_rate - 1e-9))
 
 
-def policy_steps(cfg: ModelConfig, n_frames: int) -> int:
+def frame_at(w, seconds: float) -> int:
+    """The first frame at or after time `seconds`."""
+    return math.ceil(seconds * w.fps)
+
+
+def policy_steps(w, n_frames: int) -> int:
     """Steps needed so that x^1 .. x^{n_frames-1} are all emitted."""
-    return math.ceil((n_frames - 1) / cfg.n_act) if n_frames > 1 else 0
+    return math.ceil((n_frames - 1) / w.n_act) if n_frames > 1 else 0
 
 
-def samples_needed(cfg: ModelConfig, c: int) -> int:
+def samples_needed(w, c: int) -> int:
     """Input samples that must have arrived before the step at frame c can run (streaming)."""
-    return audio_window_start(cfg, c) + cfg.audio_window
+    return audio_window_start(w, c) + w.audio_window
 
 
-def feature_positions(cfg: ModelConfig) -> np.ndarray:
+def executed_rows(w) -> slice:
+    """The horizon rows a step executes: [N_obs - 1, N_obs - 1 + N_act)."""
+    return slice(w.n_obs - 1, w.n_obs - 1 + w.n_act)
+
+
+def feature_positions(w) -> np.ndarray:
     """Where each horizon frame's feature is centred, in samples from the window start."""
-    return cfg.audio_left + (np.arange(cfg.horizon) + 0.5) * cfg.samples_per_frame
+    return w.audio_left + (np.arange(w.horizon) + 0.5) * (w.sample_rate / w.fps)
 
 
 def padded_states(vertices: np.ndarray, template: np.ndarray, first: int, count: int) -> np.ndarray:

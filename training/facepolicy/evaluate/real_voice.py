@@ -27,7 +27,7 @@ from `facepolicy eval`, fixed here so no corpus is needed) and the static templa
 
 Call it from Python to compare models or checkpoints:
 
-    from facepolicy.policy.real_voice import real_voice_check
+    from facepolicy.evaluate.real_voice import real_voice_check
     a = real_voice_check("models/default")                    # exported folder: ONNX graphs
     b = real_voice_check("runs/x/last.pt", baselines=False)   # checkpoint: PyTorch, EMA weights
     a["results"]["model"]["silence"]["caught_pct"], b["results"]["model"]["laptop mic"]["rest_offset_p50_mm"]
@@ -273,28 +273,21 @@ def pooled(per_word: list[dict], rest: list[dict], rest_gap: list[np.ndarray]) -
 def open_policy(source: str | Path, template: str | Path | None, threads: int):
     """(runtime, template asset, kind) for an exported model folder or a training checkpoint."""
     from ..template import SHIPPED_TEMPLATE, load_template
+    from .sources import open_policy as open_source
 
     source = Path(source)
-    if source.is_dir():
-        from .package import OnnxRuntime
-
-        runtime, kind = OnnxRuntime(source, threads=threads), "onnx"
+    try:
+        runtime, kind = open_source(source, threads)
+    except FileNotFoundError as exc:
+        raise RealVoiceError(str(exc)) from exc
+    if kind == "onnx":
         asset = load_template(template or source / runtime.manifest["template"]["file"])
-    elif source.is_file():
-        import torch
-
-        from .checkpoint import load_model
-        from .stream import TorchRuntime
-
-        torch.set_num_threads(threads)
-        runtime, kind = TorchRuntime(load_model(source)), "checkpoint"
+    else:
         folder = Path(template) if template else SHIPPED_TEMPLATE
         if not (folder / "template.glb").is_file():
             raise RealVoiceError(f"{folder}: no template.glb; pass template= the template or model folder the "
                                  f"checkpoint {source} was trained on")
         asset = load_template(folder)
-    else:
-        raise RealVoiceError(f"{source}: neither an exported model folder nor a checkpoint file")
     if asset.neutral.shape != runtime.template.shape or not np.allclose(asset.neutral, runtime.template, atol=1e-6):
         raise RealVoiceError(f"{source}: its template is not the head in {asset.path}; pass template= the folder "
                              "it was trained on")
@@ -302,13 +295,15 @@ def open_policy(source: str | Path, template: str | Path | None, threads: int):
 
 
 def silence_dynamics(steps: list[dict], frames: np.ndarray, template: np.ndarray, lip: np.ndarray,
-                     cfg, start: int) -> dict:
+                     contract, start: int) -> dict:
     """Why the face moves in silence: per tail frame n >= start, the model's own push G(a^n)
     against the leak's pull lambda (x^n - template), on the lips (largest vertex, mm), plus the
     part of the push that persists over the tail (its mean) and the part that changes."""
-    from . import actions as A
+    from ..contract import actions as A
+    from ..contract.windows import executed_rows
 
-    executed = [s["actions"][cfg.n_obs - 1:cfg.n_obs - 1 + cfg.n_act].reshape(cfg.n_act, cfg.n_vertices, 3) for s in steps]
+    cfg = contract
+    executed = [s["actions"][executed_rows(cfg)].reshape(cfg.n_act, cfg.vertex_count, 3) for s in steps]
     d = A.unscale(np.concatenate(executed), cfg.eps, cfg.beta, strict=False)  # D^n moves x^n to x^{n+1}
     n = min(len(d), len(frames) - 1)
     d, x = d[start:n, lip].astype(np.float64), frames[start:n, lip].astype(np.float64)
@@ -326,9 +321,9 @@ def silence_dynamics(steps: list[dict], frames: np.ndarray, template: np.ndarray
 
 
 def real_voice_check(model: str | Path, *, words: str | Path | None = None, template: str | Path | None = None,
-                     steps: int | None = None, seed: int = 0, limit: int | None = None,
-                     only: list[str] | None = None, threads: int = 1,
-                     conditions: list[str] | None = None, baselines: bool = True, noise_scale: float | None = None,
+                     ddim_steps: int | None = None, seed: int = 0, limit: int | None = None,
+                     only: list[str] | None = None, threads: int = 1, conditions: list[str] | None = None,
+                     baselines: bool = True, initial_noise_scale: float | None = None,
                      figure: str | Path | None = None, progress: bool = False) -> dict:
     """Run the real-voice check on one model; returns plain floats (JSON-ready).
 
@@ -337,17 +332,17 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
         through the same reference streaming loop the browser runs.
     words: folder of real recordings (default Debian's /usr/share/ktuberling/sounds/en).
     template: the head's folder, only needed for a checkpoint not trained on the shipped head.
-    steps: DDIM steps (default the model's). seed: diffusion and condition noise (reproducible).
+    ddim_steps: DDIM steps (default the model's). seed: diffusion and condition noise (reproducible).
     limit: the first N words only (a quick look; the full set is 72 words, 37 /p b m/).
     only: these word ids only (file stems, e.g. ["pizzeria_pepperoni", "moon_hotel"]).
     conditions: names from CONDITIONS (default all). baselines: also the loudness -> jawOpen
         heuristic, the static template and the reference itself (the model alone when False).
-    noise_scale: standard deviation of the diffusion's starting sample (default: the model's own,
+    initial_noise_scale: standard deviation of the diffusion's starting sample (default: the model's own,
         the manifest's `scheduler.initial_noise_scale`, what the browser runs).
     figure: write a PNG of the lip-gap tracks of FIGURE_WORDS under FIGURE_CONDITIONS (those
         that are among the words and conditions run) against the reference and the heuristic.
 
-    Returns {"model", "kind" ('onnx' | 'checkpoint'), "steps", "seed", "noise_scale", "words",
+    Returns {"model", "kind" ('onnx' | 'checkpoint'), "ddim_steps", "seed", "initial_noise_scale", "words",
     "conditions", "closure_threshold_mm", "results": {method: {condition: numbers}},
     "silence_dynamics"}. Methods: "model", and with baselines "heuristic", "static" and
     "reference" (labels in METHODS; the reference is the clean recording's timing target, under
@@ -374,15 +369,16 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     """
     from ..datasets.realwords import DEFAULT_ROOT, RealWordsDataset
     from ..report.measures import mouth_opening, mouth_vertices
+    from ..contract.stream import gaussian_noise, run_stream
+    from ..contract.windows import frame_at
     from .baselines import JawHeuristic
-    from .stream import gaussian_noise, run_stream
 
     names = list(CONDITIONS) if conditions is None else list(conditions)
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown or not names:
         raise RealVoiceError(f"unknown conditions {unknown}; choose from {', '.join(CONDITIONS)}")
     runtime, asset, kind = open_policy(model, template, threads)
-    cfg = runtime.cfg
+    cfg = runtime.contract
     ds = RealWordsDataset(words or DEFAULT_ROOT, template_dir=asset.path)
     if ds.sample_rate != cfg.sample_rate or ds.fps != cfg.fps:
         raise RealVoiceError(f"{model}: runs at {cfg.sample_rate} Hz / {cfg.fps} fps; the real-word set is "
@@ -421,7 +417,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
         ref_gap = gap_of(seq.vertices)
         if baselines:
             ref_words.append(word_measures(ref_gap, ref_gap, seq.phones, cfg.fps))
-        start = math.ceil((len(seq.audio) / cfg.sample_rate + SETTLE_S) * cfg.fps)
+        start = frame_at(cfg, len(seq.audio) / cfg.sample_rate + SETTLE_S)
         # Seeds from a word's and a condition's place in the full lists: a subset run (only=,
         # conditions=) draws the same noise for them as the full run.
         w = all_ids.index(sid)
@@ -429,8 +425,8 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
             c = list(CONDITIONS).index(cname)
             audio = condition_audio(seq.audio, cfg.sample_rate, CONDITIONS[cname], np.random.default_rng([seed, c, w]))
             record = cname == "silence"
-            res = run_stream(runtime, audio, steps=steps, noise=gaussian_noise(seed * 1000 + w), record=record,
-                             noise_scale=noise_scale)
+            res = run_stream(runtime, audio, ddim_steps=ddim_steps, noise=gaussian_noise(seed * 1000 + w),
+                             record=record, initial_noise_scale=initial_noise_scale)
             if not np.all(np.isfinite(res.frames)):
                 raise RealVoiceError(f"{model}: non-finite vertices on {sid} ({cname})")
             preds = {"model": res.frames}
@@ -456,8 +452,9 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
         gap_figure(Path(figure), tracks, {sid: seqs[sid].phones for sid in seqs}, cfg.fps)
     if baselines:
         results["reference"] = {"clean": pooled(ref_words, [], [])}
-    out = {"model": str(model), "kind": kind, "steps": steps or cfg.inference_steps, "seed": seed,
-           "noise_scale": cfg.noise_scale if noise_scale is None else noise_scale, "words": len(ids),
+    out = {"model": str(model), "kind": kind, "ddim_steps": ddim_steps or cfg.ddim_steps, "seed": seed,
+           "initial_noise_scale": cfg.initial_noise_scale if initial_noise_scale is None else initial_noise_scale,
+           "words": len(ids),
            "conditions": names, "closure_threshold_mm": CLOSED_MM, "results": results}
     if dyn:
         cat = lambda k: np.concatenate([d[k] for d in dyn])
@@ -551,21 +548,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
                    help=f"subset of the conditions (default all: {'; '.join(CONDITIONS)})")
     p.add_argument("--limit", type=int, default=None, help="only the first N words")
-    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-baselines", action="store_true")
-    p.add_argument("--noise-scale", type=float, default=None,
+    p.add_argument("--initial-noise-scale", type=float, default=None,
                    help="standard deviation of the diffusion's starting sample (default: the model's own)")
     p.add_argument("--json", default=None, help="write all numbers to this JSON file")
     p.add_argument("--figure", default=None, help="write a PNG of the lip-gap tracks of a few words")
 
 
 def run(args) -> int:
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see policy/evaluate.py: busy cores
+    from ..contract.manifest import ManifestError
     from ..datasets.base import DatasetError
-    from .checkpoint import CheckpointError
-    from .package import ManifestError
+    from ..files import write_json_atomic
+    from ..model.checkpoint import CheckpointError
+    from ..cores import passive_omp_wait
+
+    passive_omp_wait()
 
     if args.checkpoint and not Path(args.checkpoint).is_file():
         raise SystemExit(f"realvoice: {args.checkpoint}: no such checkpoint file")
@@ -573,20 +573,16 @@ def run(args) -> int:
         raise SystemExit(f"realvoice: {args.model}: no such model folder")
     try:
         result = real_voice_check(args.model or args.checkpoint, words=args.words, template=args.template,
-                                  steps=args.steps, seed=args.seed, limit=args.limit, threads=args.threads,
+                                  ddim_steps=args.ddim_steps, seed=args.seed, limit=args.limit, threads=args.threads,
                                   conditions=args.conditions, baselines=not args.no_baselines,
-                                  noise_scale=args.noise_scale, figure=args.figure, progress=True)
+                                  initial_noise_scale=args.initial_noise_scale, figure=args.figure, progress=True)
     except (RealVoiceError, DatasetError, CheckpointError, ManifestError) as exc:
         raise SystemExit(f"realvoice: {exc}") from exc
-    print(f"\n{result['words']} real words, K = {result['steps']}, closed = gap within {CLOSED_MM:g} mm of the "
+    print(f"\n{result['words']} real words, K = {result['ddim_steps']}, closed = gap within {CLOSED_MM:g} mm of the "
           f"neutral face's\n")
     print(markdown(result))
     if "silence_dynamics" in result:
         print("\nthe model in silence (lips, mm per frame):", json.dumps({k: round(v, 3) for k, v in result["silence_dynamics"].items()}))
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=1) + "\n")
-        os.replace(tmp, path)
+        write_json_atomic(args.json, result)
     return 0

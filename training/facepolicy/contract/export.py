@@ -1,0 +1,144 @@
+"""`facepolicy export`: a checkpoint -> an ONNX model folder (the contract with the browser).
+
+    models/<name>/manifest.json          everything the runtime needs, sha256 of every file
+    models/<name>/audio_encoder.onnx     audio (B, W) -> audio_features (B, H, A)
+    models/<name>/perception.onnx        states (B, N_obs, V, 3), audio_features -> observation (B, H, O)
+    models/<name>/denoiser.onnx          noisy_actions (B, H, 3V), timestep (B,), observation -> noise (B, H, 3V)
+    models/<name>/template.glb, regions.json, NOTICE   the head the vertices belong to
+    models/<name>/golden/                inputs, fixed noise and expected outputs (index.json + float32 .bin)
+
+The folder is written under a temporary name and renamed into place, so a failed export never
+leaves a half-written model behind."""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .golden import GOLDEN_STREAM_SECONDS, write_golden
+from .graphs import OPSET, export_graphs, graph_specs
+from .manifest import build_manifest
+
+# What train writes beside its checkpoints (training.train.TRAINING_INFO); export embeds it as the
+# manifest's `training` block.
+TRAINING_INFO = "training-info.json"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", nargs="?", help="training checkpoint (.pt); omit with --init")
+    p.add_argument("--init", action="store_true", help="export a freshly initialised (untrained) model")
+    p.add_argument("--template", default=None,
+                   help="template folder (template.glb, regions.json; default: the shipped head, models/default)")
+    p.add_argument("--out", required=True, help="model folder to write, e.g. models/default")
+    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM step count written to the manifest")
+    p.add_argument("--initial-noise-scale", type=float, default=None,
+                   help="standard deviation of DDIM's starting sample written to the manifest (default 1)")
+    p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--training-info", default=None,
+                   help=f"JSON file of training details for the manifest (default: the {TRAINING_INFO} that "
+                        "train wrote beside the checkpoint)")
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    import torch
+
+    from ..model.checkpoint import load_model
+    from ..model.config import ModelConfig
+    from ..model.face_policy import FacePolicy
+    from ..template import SHIPPED_TEMPLATE, load_template
+
+    torch.manual_seed(args.seed)
+    template = load_template(args.template or SHIPPED_TEMPLATE)
+    info_file = Path(args.training_info) if args.training_info else None
+    if args.init:
+        model = FacePolicy(ModelConfig(vertex_count=len(template.neutral)), template.neutral).eval()
+        # A fresh U-Net predicts exactly no motion (zero output layer); small random output
+        # weights make the golden vectors of an untrained model exercise the whole loop.
+        with torch.no_grad():
+            model.denoiser.out_proj.weight.normal_(0, 0.02)
+        trained = False
+    elif args.checkpoint:
+        model = load_model(args.checkpoint)
+        if not model.cfg.exportable:
+            raise SystemExit(f"{args.checkpoint}: an ablation model (representation {model.cfg.representation!r}, "
+                             f"decoder {model.cfg.decoder!r}) that the model contract cannot describe; only "
+                             "representation 'action' with decoder 'diffusion' exports (evaluate it with `facepolicy eval`)")
+        trained = True
+        info_file = info_file or Path(args.checkpoint).with_name(TRAINING_INFO)
+    else:
+        raise SystemExit("export: give a checkpoint, or --init for an untrained model")
+    if args.ddim_steps is not None:
+        model.cfg = replace(model.cfg, ddim_steps=args.ddim_steps)
+    if args.initial_noise_scale is not None:
+        model.cfg = replace(model.cfg, initial_noise_scale=args.initial_noise_scale)
+    golden_audio = None
+    if args.golden_audio:
+        from .audio_io import read_audio
+
+        golden_audio = read_audio(args.golden_audio, model.cfg.sample_rate)[: int(GOLDEN_STREAM_SECONDS * model.cfg.sample_rate)]
+    if args.training_info and not info_file.is_file():
+        raise SystemExit(f"export: {info_file}: no such training-info file")
+    info = json.loads(info_file.read_text()) if info_file is not None and info_file.is_file() else None
+    out = export_model(model, template, args.out, trained=trained, golden_audio=golden_audio,
+                       seed=args.seed, training=info)
+    print(f"exported {out}")
+    return 0
+
+
+def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
+                 seed: int = 0, training: dict | None = None) -> Path:
+    """Exports `model` (whose large parameters are rounded to float16 in place, except a Whisper
+    encoder's that it was trained with on an int8 grid, `whisper_int8`) to the folder `out`."""
+    from ..model.rounding import round_parameters_to_half
+
+    out = Path(out)
+    if not np.allclose(model.template.numpy(), template.neutral, atol=1e-7):
+        raise ValueError(f"{template.path}: this template's neutral mesh is not the one the model was trained on")
+    tmp = out.with_name(out.name + ".tmp-export")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        for name in ("template.glb", "regions.json", "NOTICE"):
+            if (Path(template.path) / name).is_file():
+                shutil.copyfile(Path(template.path) / name, tmp / name)
+        if model.cfg.audio_encoder == "whisper":  # its weights come with their own licence notice
+            from ..model.whisper import NOTICE
+
+            notice = tmp / "NOTICE"
+            # Re-exporting into models/default copies a NOTICE that already carries it.
+            if NOTICE.strip() not in (notice.read_text() if notice.is_file() else ""):
+                with open(notice, "a") as f:
+                    f.write(NOTICE)
+        # Keep hand-written docs that live beside an existing export (TRAINING.md, config.json).
+        for keep in ("TRAINING.md", "config.json", "README.md"):
+            if (out / keep).is_file():
+                shutil.copyfile(out / keep, tmp / keep)
+        # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
+        # streaming run all describe the same float16-representable weights.
+        int8_audio = model.cfg.audio_encoder == "whisper" and model.cfg.whisper_int8
+        # The int8-grid weights stay as trained: float16 rounding would move them off the grid.
+        round_parameters_to_half(model, keep=model.audio_encoder.whisper if int8_audio else None)
+        export_graphs(model, tmp, int8_audio)
+        golden = write_golden(model, tmp, seed, golden_audio)
+        manifest = build_manifest(model.cfg, graph_specs(model.cfg), template, tmp, trained, golden, training, OPSET)
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+        if out.exists():
+            old = out.with_name(out.name + ".old-export")
+            if old.exists():
+                shutil.rmtree(old)
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out

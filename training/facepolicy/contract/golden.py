@@ -1,0 +1,111 @@
+"""The golden vectors of a model folder (docs/model-contract.md §7): one call of each graph
+(PyTorch outputs) and a multi-step streaming run through the exported ONNX graphs with every
+noise tensor stored, so the browser can check itself bit for bit."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .graphs import graph_specs
+from .manifest import Contract
+from .runtimes import OnnxRuntime
+from .stream import run_stream
+from .windows import audio_window_start
+
+GOLDEN_STREAM_SECONDS = 0.75  # 23 frames: x^0 plus 3 policy steps of 8 frames (the last one cut)
+
+
+def synthetic_speechlike(cfg, seconds: float, seed: int) -> np.ndarray:
+    """A deterministic voiced signal with syllable-rate loudness changes and a silent gap: no
+    speech engine needed to rebuild the golden vectors."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * cfg.sample_rate)
+    t = np.arange(n) / cfg.sample_rate
+    f0 = 120 + 20 * np.sin(2 * np.pi * 1.5 * t)
+    phase = 2 * np.pi * np.cumsum(f0) / cfg.sample_rate
+    voice = sum(np.sin(k * phase) / k for k in range(1, 12))
+    envelope = np.clip(np.sin(2 * np.pi * 4.0 * t), 0, None) * (t > 0.1)
+    x = 0.3 * voice * envelope + 0.01 * rng.standard_normal(n)
+    return (x / np.max(np.abs(x)) * 0.5).astype(np.float32)
+
+
+class GoldenWriter:
+    """index.json maps a tensor name to {file, dtype, shape}; data is little-endian, C order."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        folder.mkdir(parents=True, exist_ok=True)
+        self.index: dict = {"format": "little-endian raw arrays, C order", "tensors": {}}
+
+    def add(self, name: str, array: np.ndarray) -> str:
+        a = np.ascontiguousarray(array)
+        dtype = {np.dtype(np.float32): "float32", np.dtype(np.int64): "int64"}[a.dtype]
+        file = name.replace("/", "_") + ".bin"
+        (self.folder / file).write_bytes(a.astype(a.dtype.newbyteorder("<")).tobytes())
+        self.index["tensors"][name] = {"file": file, "dtype": dtype, "shape": list(a.shape)}
+        return name
+
+    def finish(self, extra: dict) -> None:
+        self.index.update(extra)
+        (self.folder / "index.json").write_text(json.dumps(self.index, indent=1) + "\n")
+
+
+def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> dict:
+    """Per-graph single calls (PyTorch outputs) and a multi-step streaming run through the
+    exported ONNX graphs with every noise tensor stored."""
+    import torch
+
+    cfg = model.cfg
+    rng = np.random.default_rng(seed)
+    g = GoldenWriter(folder / "golden")
+    clip = audio if audio is not None else synthetic_speechlike(cfg, GOLDEN_STREAM_SECONDS, seed)
+
+    # Single calls.
+    window = np.zeros(cfg.audio_window, np.float32)
+    window[: min(len(clip), cfg.audio_window)] = clip[: cfg.audio_window]
+    tmpl = model.template.numpy()
+    states = (tmpl[None] + rng.standard_normal((cfg.n_obs, cfg.vertex_count, 3)).astype(np.float32) * 0.002).astype(np.float32)
+    noisy = rng.standard_normal((cfg.horizon, cfg.action_channels)).astype(np.float32)
+    timestep = np.array([cfg.train_timesteps // 2], np.int64)
+    with torch.no_grad():
+        feats = model.encode_audio(torch.from_numpy(window[None])).numpy()
+        obs = model.observe(torch.from_numpy(states[None]), torch.from_numpy(feats)).numpy()
+        eps = model.predict_noise(torch.from_numpy(noisy[None]), torch.from_numpy(timestep), torch.from_numpy(obs)).numpy()
+    cases = {
+        "audio_encoder": {"inputs": {"audio": g.add("audio_encoder/audio", window[None])},
+                          "outputs": {"audio_features": g.add("audio_encoder/audio_features", feats)}},
+        "perception": {"inputs": {"states": g.add("perception/states", states[None]),
+                                  "audio_features": g.add("perception/audio_features", feats)},
+                       "outputs": {"observation": g.add("perception/observation", obs)}},
+        "denoiser": {"inputs": {"noisy_actions": g.add("denoiser/noisy_actions", noisy[None]),
+                                "timestep": g.add("denoiser/timestep", timestep),
+                                "observation": g.add("denoiser/observation", obs)},
+                     "outputs": {"noise": g.add("denoiser/noise", eps)}},
+    }
+
+    # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
+    # Each step's emitted frames are not stored apart: they are slices of stream/frames, and the
+    # model folder has a size budget.
+    runtime = OnnxRuntime.from_graphs(folder, Contract.from_config(cfg), tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
+    noise_rng = np.random.default_rng(seed + 1)
+    result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
+    steps = []
+    for i, s in enumerate(result.steps):
+        steps.append({
+            "c": s["c"],
+            "audio_window_start": int(audio_window_start(cfg, s["c"])),
+            "audio_window": g.add(f"stream/step{i}/audio_window", s["audio_window"]),
+            "audio_features": g.add(f"stream/step{i}/audio_features", s["audio_features"]),
+            "states": g.add(f"stream/step{i}/states", s["states"]),
+            "observation": g.add(f"stream/step{i}/observation", s["observation"]),
+            "noise": g.add(f"stream/step{i}/noise", s["noise"]),
+            "actions": g.add(f"stream/step{i}/actions", s["actions"]),
+        })
+    stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
+              "ddim_steps": cfg.ddim_steps, "noise_scale": cfg.initial_noise_scale, "steps": steps, "frames": g.add("stream/frames", result.frames),
+              "clamped_actions": result.clamped_actions}
+    g.finish({"cases": cases, "stream": stream,
+              "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
+    return {"file": "golden/index.json"}

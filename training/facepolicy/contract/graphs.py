@@ -1,0 +1,79 @@
+"""The three ONNX graphs of a model folder: their tensor specs (the manifest's `graphs` block)
+and their export from the PyTorch model, large weights stored as float16 (and a Whisper
+encoder's as int8) by onnx_weights."""
+from __future__ import annotations
+
+from pathlib import Path
+
+OPSET = 17
+
+
+def graph_specs(cfg) -> dict:
+    """Tensor names, shapes ('batch' = dynamic) and dtypes of the three graphs."""
+    f32, i64 = "float32", "int64"
+    audio_features = {"name": "audio_features", "shape": ["batch", cfg.horizon, cfg.audio_dim], "dtype": f32}
+    observation = {"name": "observation", "shape": ["batch", cfg.horizon, cfg.obs_dim], "dtype": f32}
+    actions = ["batch", cfg.horizon, cfg.action_channels]
+    return {
+        "audio_encoder": {"file": "audio_encoder.onnx",
+                          "inputs": [{"name": "audio", "shape": ["batch", cfg.audio_window], "dtype": f32}],
+                          "outputs": [audio_features]},
+        "perception": {"file": "perception.onnx",
+                       "inputs": [{"name": "states", "shape": ["batch", cfg.n_obs, cfg.vertex_count, 3], "dtype": f32},
+                                  audio_features],
+                       "outputs": [observation]},
+        "denoiser": {"file": "denoiser.onnx",
+                     "inputs": [{"name": "noisy_actions", "shape": actions, "dtype": f32},
+                                {"name": "timestep", "shape": ["batch"], "dtype": i64}, observation],
+                     "outputs": [{"name": "noise", "shape": actions, "dtype": f32}]},
+    }
+
+
+def _graph_module(model, method: str):
+    """One of the model's three graph methods as the forward of a module (what the exporter traces)."""
+    import torch.nn as nn
+
+    class Graph(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.m = model
+
+        def forward(self, *inputs):
+            return getattr(self.m, method)(*inputs)
+
+    return Graph().eval()
+
+
+def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
+    """Writes the three graphs; their large weights are stored as float16 (see onnx_weights),
+    which requires the model's parameters to be rounded to float16 already (export_model does),
+    and with `int8_audio` the audio encoder's int8-grid weights as int8."""
+    import torch
+
+    from ..model.rounding import int8_weights
+    from .onnx_weights import store_initializers_as_half, store_initializers_as_int8
+
+    cfg = model.cfg
+    specs = graph_specs(cfg)
+    b = 2  # a batch of 2 keeps the exporter from baking a batch of 1 into the GRU
+    examples = {
+        "audio_encoder": ("encode_audio", (torch.randn(b, cfg.audio_window) * 0.1,)),
+        "perception": ("observe", (model.template.expand(b, cfg.n_obs, -1, -1).contiguous(), torch.randn(b, cfg.horizon, cfg.audio_dim))),
+        "denoiser": ("predict_noise", (torch.randn(b, cfg.horizon, cfg.action_channels), torch.tensor([cfg.train_timesteps - 1, 1]), torch.randn(b, cfg.horizon, cfg.obs_dim))),
+    }
+    for name, (method, inputs) in examples.items():
+        spec = specs[name]
+        names_in = [t["name"] for t in spec["inputs"]]
+        names_out = [t["name"] for t in spec["outputs"]]
+        dyn = {n: {0: "batch"} for n in names_in + names_out}
+        with torch.no_grad():
+            torch.onnx.export(_graph_module(model, method), inputs, str(folder / spec["file"]), dynamo=False,
+                              opset_version=OPSET, input_names=names_in, output_names=names_out, dynamic_axes=dyn,
+                              do_constant_folding=True)
+        if int8_audio and name == "audio_encoder":
+            expected = len(int8_weights(model.audio_encoder.whisper))
+            found = store_initializers_as_int8(folder / spec["file"])
+            if found != expected:  # a weight off its grid would otherwise ship in float32, silently
+                raise ValueError(f"{spec['file']}: {found} of Whisper's {expected} weight matrices lie on an int8 grid; "
+                                 "was the model built with whisper_int8 and its checkpoint's weights left as trained?")
+        store_initializers_as_half(folder / spec["file"])

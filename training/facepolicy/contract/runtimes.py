@@ -1,0 +1,86 @@
+"""The two backends behind the streaming loop's runtime interface (stream.PolicyRuntime): the
+exported ONNX graphs on onnxruntime, read through their manifest as the browser reads them, and
+the PyTorch model (evaluation of checkpoints, the golden vectors' single calls)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .manifest import GRAPHS, Contract, ManifestError, read_manifest
+
+
+class OnnxRuntime:
+    """The three ONNX graphs of a model folder (onnxruntime, CPU)."""
+
+    def __init__(self, folder: str | Path, threads: int = 2):
+        from ..template import load_template
+
+        folder = Path(folder)
+        manifest = read_manifest(folder)
+        contract = Contract.from_manifest(manifest, str(folder / "manifest.json"))
+        template = load_template(folder / manifest["template"]["file"]).neutral
+        if template.shape != (contract.vertex_count, 3):
+            raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {contract.vertex_count}")
+        self._open(folder, contract, template, {g: manifest["graphs"][g]["file"] for g in GRAPHS}, threads)
+        self.manifest = manifest
+
+    @classmethod
+    def from_graphs(cls, folder: str | Path, contract: Contract, template: np.ndarray, files: dict[str, str],
+                    threads: int = 1) -> "OnnxRuntime":
+        """Graphs that have no manifest yet (while an export writes its golden vectors)."""
+        rt = cls.__new__(cls)
+        rt._open(Path(folder), contract, template, files, threads)
+        rt.manifest = None
+        return rt
+
+    def _open(self, folder: Path, contract: Contract, template: np.ndarray, files: dict[str, str], threads: int) -> None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        self.folder, self.contract, self.template = folder, contract, np.asarray(template, np.float32)
+        self.sessions = {g: ort.InferenceSession(str(folder / files[g]), opts, providers=["CPUExecutionProvider"])
+                         for g in GRAPHS}
+
+    def _run(self, graph: str, **feeds) -> np.ndarray:
+        """One call on a batch of 1: each feed gets a leading batch axis, the output loses it."""
+        return self.sessions[graph].run(None, {k: v[None] for k, v in feeds.items()})[0][0]
+
+    def encode_audio(self, window: np.ndarray) -> np.ndarray:
+        return self._run("audio_encoder", audio=window.astype(np.float32))
+
+    def observe(self, states: np.ndarray, features: np.ndarray) -> np.ndarray:
+        return self._run("perception", states=states.astype(np.float32), audio_features=features.astype(np.float32))
+
+    def predict_noise(self, noisy: np.ndarray, t: int, obs: np.ndarray) -> np.ndarray:
+        return self._run("denoiser", noisy_actions=noisy.astype(np.float32), timestep=np.array(t, np.int64),
+                         observation=obs.astype(np.float32))
+
+
+class TorchRuntime:
+    """A model.face_policy.FacePolicy behind the same interface, on the contract its config exports to."""
+
+    def __init__(self, model):
+        self.model = model.eval()
+        self.contract = Contract.from_config(model.cfg)
+        self.template = model.template.cpu().numpy()
+
+    def _call(self, method: str, *arrays) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            return getattr(self.model, method)(*(torch.as_tensor(a)[None] for a in arrays)).numpy()[0]
+
+    def encode_audio(self, window):
+        return self._call("encode_audio", window)
+
+    def observe(self, states, features):
+        return self._call("observe", states, features)
+
+    def predict_noise(self, noisy, step, obs):
+        return self._call("predict_noise", noisy, np.array(step, np.int64), obs)
+
+    def predict_clean(self, noisy, step, obs):
+        return self._call("predict_clean", noisy, np.array(step, np.int64), obs)

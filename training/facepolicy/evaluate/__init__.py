@@ -1,0 +1,1 @@
+"""Evaluation: metrics, baselines, `facepolicy eval`, the real-voice check and the speed benchmark."""
