@@ -253,8 +253,13 @@ def test_whole_run_resumes_and_builds_a_corpus_dataset(tmp_path, monkeypatch):
     assert seq.audio.dtype == np.float32 and seq.vertices.shape[1:] == ds.template.shape
     w, data = ds.weights(sid)
     assert [str(p) for p in data["ref_phone"]] == ["", "m", "a", ""]
-    with pytest.raises(FileExistsError):
-        rbuild.build(out, [source], cache, aligner="project", log=lambda m: None)
+    before = (out / "manifest.json").stat().st_mtime_ns
+    messages = []
+    assert rbuild.build(out, [source], cache, aligner="project", log=messages.append)["inputs"] == m["inputs"]
+    assert "up to date" in messages[0] and (out / "manifest.json").stat().st_mtime_ns == before  # nothing redone
+    with pytest.raises(FileExistsError, match="--force"):  # other settings: only with --force
+        rbuild.build(out, [source], cache, aligner="project", seed=1, log=lambda m: None)
+    assert rbuild.build(out, [source], cache, aligner="project", seed=1, replace=True, log=lambda m: None)["seed"] == 1
 
 
 def test_interrupted_runs_leave_nothing_half_written_and_resume(tmp_path, monkeypatch):

@@ -74,11 +74,12 @@ def aligner_for(language: str, choice: str, project_available: bool) -> str | No
 
 
 def project_aligner_available() -> bool:
+    """The project's any-language aligner (facepolicy.aligner) exists and has a trained checkpoint."""
     try:
-        from ..aligner import load_aligner  # noqa: F401
-    except ImportError:
+        from ..aligner import DEFAULT_CHECKPOINT, load_aligner  # noqa: F401
+    except (ImportError, AttributeError):
         return False
-    return True
+    return Path(DEFAULT_CHECKPOINT).is_file()
 
 
 class _Pocketsphinx:

@@ -95,6 +95,28 @@ def notice_text(sources: list[Source] | list[str] | dict) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def inputs_fingerprint(sources, cache: Path, aligner: str, languages, held, seed: int, template_dir: Path) -> str:
+    """A hash of everything a build reads: the sources' converted records and alignments, the
+    settings, the template. Equal fingerprints: the corpus would come out the same."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(json.dumps([aligner, sorted(languages) if languages else None, list(held), seed,
+                         project_aligner_available()]).encode())
+    for source in sources:
+        files = [converted_dir(source, cache) / "records.json"] + [aligned_path(cache, a, source) for a in
+                                                                    ("pocketsphinx", "project")]
+        for f in files:
+            h.update(f.as_posix().encode())
+            if f.is_file():
+                h.update(hashlib.sha256(f.read_bytes()).digest())
+    for name in ("template.glb", "regions.json"):
+        f = Path(template_dir) / name
+        if f.is_file():
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
 def _phones_cover(phones, seconds: float):
     from ..speech.base import fill_gaps
 
@@ -110,10 +132,19 @@ def build(out: Path, sources: list[Source], cache: Path, aligner: str = "auto", 
     from ..template import SHIPPED_TEMPLATE, load_template
 
     out = Path(out)
-    if out.exists() and not replace:
-        raise FileExistsError(f"{out} already exists; remove it or pass --force")
     held = list(held_out_languages or DEFAULT_HELD_OUT)
     template_dir = Path(template_dir) if template_dir else SHIPPED_TEMPLATE
+    inputs = inputs_fingerprint(sources, cache, aligner, languages, held, seed, template_dir)
+    if out.exists():
+        try:
+            existing = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            existing = {}
+        if existing.get("inputs") == inputs:
+            log(f"realspeech: {out} is up to date (same converted audio, alignments and settings)")
+            return existing
+        if not replace:
+            raise FileExistsError(f"{out} already exists and was built from other inputs; remove it or pass --force")
     template = load_template(template_dir)
     upper = UpperFaceModel.from_capture(template.capture_weights, template.capture_fps, FPS)
     project = project_aligner_available()
@@ -214,6 +245,7 @@ def build(out: Path, sources: list[Source], cache: Path, aligner: str = "auto", 
 
     manifest = _manifest(sequences, speakers, splits, styles, held, source_rows, phones_by_language, alignment_of,
                          failed, unaligned, template, seed, time.time() - t0)
+    manifest["inputs"] = inputs
     (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False), encoding="utf-8")
     (tmp / "NOTICE").write_text(notice_text(manifest), encoding="utf-8")
     old = out.with_name(out.name + ".old")

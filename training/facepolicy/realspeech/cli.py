@@ -82,3 +82,9 @@ def run(args: argparse.Namespace) -> int:
         log(f"facepolicy realspeech: {exc}")
         return 2
     return 0
+
+
+if __name__ == "__main__":  # python -m facepolicy.realspeech.cli: the same as `facepolicy realspeech`
+    _parser = argparse.ArgumentParser(prog="facepolicy realspeech")
+    add_arguments(_parser)
+    sys.exit(run(_parser.parse_args()))
