@@ -20,8 +20,8 @@ describe('cutting audio into policy steps', () => {
   it('uses the reference windowing (window start, samples needed, frame count)', () => {
     const cs = [0, 8, 16, 24, 800, 8000];
     const ref = runPython<{ start: number[]; needed: number[]; frames: number[] }>(`
-from facepolicy.policy.config import ModelConfig
-from facepolicy.policy.windows import audio_window_start, samples_needed, frames_for_samples
+from facepolicy.model.config import ModelConfig
+from facepolicy.contract.windows import audio_window_start, samples_needed, frames_for_samples
 cfg = ModelConfig.from_dict(inp['config'])
 print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'needed': [samples_needed(cfg, c) for c in inp['cs']],
                   'frames': [frames_for_samples(cfg, n) for n in inp['ns']]}))`,

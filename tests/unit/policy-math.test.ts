@@ -46,7 +46,7 @@ describe('action inverse', () => {
     const actions = randn(r, N * V * 3, 0.05);
     actions.set(randn(r, V * 3, 1.0), 3 * V * 3); // one frame with a large action
     const ref = runPython<{ states: number[] }>(`
-from facepolicy.policy.actions import accumulate
+from facepolicy.contract.actions import accumulate
 V, N = inp['V'], inp['N']
 s = accumulate(np.array(inp['start'], np.float32).reshape(V, 3), np.array(inp['actions'], np.float32).reshape(N, V, 3),
                np.array(inp['template'], np.float32).reshape(V, 3), inp['eps'], inp['beta'], inp['leak'], strict=False)
@@ -64,7 +64,7 @@ print(json.dumps({'states': s.astype(np.float64).ravel().tolist()}))`,
 describe('DDIM', () => {
   it('uses trailing timesteps like the reference', () => {
     const ref = runPython<number[][]>(`
-from facepolicy.policy.diffusion import ddim_timesteps
+from facepolicy.contract.ddim import ddim_timesteps
 print(json.dumps([ddim_timesteps(t, k) for t, k in inp]))`, [[100, 1], [100, 3], [100, 4], [100, 8], [1000, 7], [100, 100]]);
     expect([[100, 1], [100, 3], [100, 4], [100, 8], [1000, 7], [100, 100]].map(([t, k]) => ddimTimesteps(t, k))).toEqual(ref);
     expect(ddimTimesteps(100, 4)[0]).toBe(99);
@@ -75,10 +75,10 @@ print(json.dumps([ddim_timesteps(t, k) for t, k in inp]))`, [[100, 1], [100, 3],
     const r = rng(3);
     const noise = randn(r, 64);
     const ref = runPython<{ acp: number[]; x: number[] }>(`
-from facepolicy.policy.diffusion import alphas_cumprod, ddim_sample
+from facepolicy.contract.ddim import alphas_cumprod, ddim_sample, ddim_timesteps
 acp = alphas_cumprod(100)
 noise = np.array(inp['noise'], np.float32)
-x = ddim_sample(lambda s, t: (0.5 * s + np.float32(t / 100.0)).astype(np.float32), noise, 100, 5, acp)
+x = ddim_sample(lambda s, t: (0.5 * s + np.float32(t / 100.0)).astype(np.float32), noise, ddim_timesteps(100, 5), acp)
 print(json.dumps({'acp': acp.tolist(), 'x': x.astype(np.float64).tolist()}))`, { noise: [...noise] });
     const f = Math.fround;
     const x = await ddimSample(async (s, t) => Float32Array.from(s, (v) => f(f(0.5 * v) + f(t / 100))), noise, ref.acp, 5);
