@@ -9,15 +9,16 @@
  */
 export { createFace } from './embed/create';
 export { FacePolicyElement, defineFacePolicyElement } from './embed/element';
-export { FacePlayer } from './embed/face-player';
-export type {
-  AudioInput, CameraOptions, EndDetail, ErrorDetail, FaceEventMap, FaceOptions, FrameDetail, ReadyDetail,
-} from './embed/face-player';
-export { sharedWorkerCount } from './embed/shared-model';
-export { FacePolicyError, type FacePolicyErrorCode } from './errors';
 export { ARKIT_BLENDSHAPES, applyArkitWeights, createArkitSolver, solveArkitWeights } from './face/arkit-solve';
 export type { ArkitSolver } from './face/arkit-solve';
 export { decodeFramesFile } from './export/frames-file';
-export type { BackendInfo, BackendPreference } from '../workers/protocol';
-export type { LoadProgress } from './model/loader';
 export { ArkitAvatar, type ArkitAvatarOptions } from './embed/arkit-avatar';
+export { FacePlayer } from './player/face-player';
+export type {
+  AudioInput, EndDetail, ErrorDetail, FaceEventMap, FaceOptions, FrameDetail, ReadyDetail, StatusDetail, StepDetail,
+} from './player/events';
+export type { CameraOptions } from './face/FaceRenderer';
+export { sharedWorkerCount } from './player/shared-model';
+export { FacePolicyError, type FacePolicyErrorCode } from './core/errors';
+export type { BackendInfo, BackendPreference } from './core/protocol';
+export type { LoadProgress } from './player/model-loader';

@@ -1,5 +1,5 @@
-import type { PolicyGraphs } from '../src/policy/stream';
-import type { StepParts } from './protocol';
+import type { PolicyGraphs } from '../src/core/policy';
+import type { StepParts } from '../src/core/protocol';
 
 /**
  * Passes one policy step's graph calls through and times each (wall time, ms, as the worker

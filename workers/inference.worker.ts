@@ -3,12 +3,12 @@
  * (SIMD, threads when the page is cross-origin isolated) as the fallback, also when WebGPU fails
  * later: the face's state lives in the PolicyStream, not in the sessions, so a switch loses nothing.
  */
-import { FacePolicyError, toFacePolicyError } from '../src/errors';
-import type { Manifest } from '../src/model/manifest';
-import { AudioStream, gaussianNoise, PolicyStream } from '../src/policy/stream';
+import { FacePolicyError, toFacePolicyError } from '../src/core/errors';
+import type { Manifest } from '../src/core/manifest';
+import { AudioStream, gaussianNoise, PolicyStream } from '../src/core/policy';
+import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../src/core/protocol';
 import { GraphClock } from './graph-clock';
 import { OrtGraphs, type Ort } from './ort-graphs';
-import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from './protocol';
 
 interface WorkerScope {
   name: string;
@@ -197,7 +197,7 @@ async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
   const run = async () => {
     const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k]);
     loop.ddimSteps = g.ddimSteps;
-    loop.noiseScale = g.noiseScale;
+    loop.initialNoiseScale = g.initialNoiseScale;
     const audio = new AudioStream();
     audio.append(g.audio);
     let maxError = 0;
@@ -205,7 +205,7 @@ async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
     for (let k = 0; k < size; k++) maxError = Math.max(maxError, Math.abs(template![k] - g.frames[k]));
     while (loop.c < g.nFrames - 1) {
       const first = loop.c + 1;
-      const frames = await loop.step(audio.window(loop.audioWindowStart(), loop.audioWindow));
+      const frames = await loop.step(audio.window(loop.windows.audioWindowStart(loop.c), loop.audioWindow));
       for (let n = 0; n < loop.nAct && first + n < g.nFrames; n++) {
         for (let k = 0; k < size; k++) {
           maxError = Math.max(maxError, Math.abs(frames[n * size + k] - g.frames[(first + n) * size + k]));
@@ -239,8 +239,8 @@ function pump(): Promise<void> {
 function nextReady(): Stream | undefined {
   for (const s of [...streams.values()]) {
     const { loop, audio } = s;
-    const total = s.ended ? loop.framesForSamples(audio.received) : Infinity;
-    if (audio.received >= loop.samplesNeeded() || (s.ended && loop.c < total - 1)) return s;
+    const total = s.ended ? loop.windows.frameCount(audio.received) : Infinity;
+    if (audio.received >= loop.windows.samplesNeeded(loop.c) || (s.ended && loop.c < total - 1)) return s;
     if (s.ended && loop.c >= total - 1) {
       post({ type: 'done', stream: s.id, frames: total, clampedActions: loop.clampedActions });
       streams.delete(s.id);
@@ -271,7 +271,7 @@ async function pumpSteps(): Promise<void> {
 async function runStep(s: Stream): Promise<void> {
   const { loop, audio } = s;
   if (gpuLost && info?.backend === 'webgpu') await fallBackToWasm(gpuLost);
-  const window = audio.window(loop.audioWindowStart(), loop.audioWindow);
+  const window = audio.window(loop.windows.audioWindowStart(loop.c), loop.audioWindow);
   const first = loop.c + 1;
   const clock = new GraphClock(loop.graphs);
   loop.graphs = clock;
@@ -290,9 +290,9 @@ async function runStep(s: Stream): Promise<void> {
   const parts = loop.graphs === clock ? clock.parts(stepMs) : undefined;
   if (loop.graphs === clock) loop.graphs = clock.inner;
   if (streams.get(s.id) !== s) return; // stopped meanwhile
-  audio.discard(loop.audioWindowStart());
+  audio.discard(loop.windows.audioWindowStart(loop.c));
   post({
-    type: 'frames', stream: s.id, first, vertices: frames, nextSamplesNeeded: loop.samplesNeeded(),
-    stepMs, realTimeFactor: stepMs / ((1000 * loop.nAct) / loop.fps), parts,
+    type: 'frames', stream: s.id, first, vertices: frames, nextSamplesNeeded: loop.windows.samplesNeeded(loop.c),
+    stepMs, realTimeFactor: stepMs / ((1000 * loop.nAct) / loop.windows.fps), parts,
   }, [frames.buffer]);
 }

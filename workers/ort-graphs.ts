@@ -1,10 +1,10 @@
 import type * as OrtModule from 'onnxruntime-web';
-import { FacePolicyError } from '../src/errors';
-import { GRAPH_NAMES, TENSORS, type GraphName, type Manifest } from '../src/model/manifest';
-import type { PolicyGraphs } from '../src/policy/stream';
+import { FacePolicyError } from '../src/core/errors';
+import { GRAPH_NAMES, TENSORS, type GraphName, type Manifest } from '../src/core/manifest';
+import type { PolicyGraphs } from '../src/core/policy';
+import type { Backend } from '../src/core/protocol';
 
 export type Ort = typeof OrtModule;
-export type Backend = 'webgpu' | 'wasm';
 
 /**
  * The model's three ONNX graphs as onnxruntime-web sessions on one execution provider.

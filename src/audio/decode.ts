@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { looksLikeWav, parseWav, type DecodedAudio } from './wav';
 
 /** Container formats recognised by their first bytes, for messages that name what the file is. */

@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { StreamingResampler } from './resample';
 import captureWorkletUrl from './worklets/capture.worklet.ts?worker&url';
 

@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 
 /** Decoded PCM: one Float32Array per channel, samples in [-1, 1]. */
 export interface DecodedAudio {

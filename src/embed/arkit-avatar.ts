@@ -1,9 +1,8 @@
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
-import { KTX2Loader } from 'three/examples/jsm/loaders/KTX2Loader.js';
-import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { ARKIT_BLENDSHAPES } from '../face/arkit-solve';
+import { frameCamera } from '../face/FaceRenderer';
+import { parseGltf } from '../face/template';
 import { defaultAssetsBase } from './assets';
 
 export interface ArkitAvatarOptions {
@@ -46,14 +45,7 @@ export class ArkitAvatar {
         this.targets.set(name, list);
       }
     });
-    const box = new THREE.Box3().setFromObject(root);
-    const center = box.getCenter(new THREE.Vector3());
-    const radius = Math.max(...box.getSize(new THREE.Vector3()).toArray()) * 0.5;
-    const dist = (radius / Math.sin(THREE.MathUtils.degToRad(15))) * 0.95;
-    this.camera.near = dist / 100;
-    this.camera.far = dist * 100;
-    this.camera.position.set(center.x, center.y, center.z + dist);
-    this.camera.lookAt(center);
+    frameCamera(this.camera, root, { yaw: 0, pitch: 0, distance: 0.95 / 0.967 }); // straight on, a little closer
     this.resizeObserver = new ResizeObserver(() => this.resize());
     this.resizeObserver.observe(canvas);
     this.resize();
@@ -61,26 +53,14 @@ export class ArkitAvatar {
 
   /** Loads the head at `url` (binary or JSON glTF, meshopt and KTX2 compression supported). */
   static async load(canvas: HTMLCanvasElement, url: string, opts: ArkitAvatarOptions = {}): Promise<ArkitAvatar> {
-    const loader = new GLTFLoader();
-    loader.setMeshoptDecoder(MeshoptDecoder);
     const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
-    const assets = new URL(opts.assetsBase ?? defaultAssetsBase(), document.baseURI);
-    const ktx2 = new KTX2Loader().setTranscoderPath(new URL('basis/', assets).href).detectSupport(renderer);
-    if (opts.textures === 'plain') {
-      // GLTFLoader treats a texture that resolves to null as absent (see face/template.ts).
-      loader.register(() => ({ name: 'KHR_texture_basisu', loadTexture: () => Promise.resolve(null as unknown as THREE.Texture) }));
-    } else {
-      loader.setKTX2Loader(ktx2);
-    }
+    const transcoderPath = new URL('basis/', new URL(opts.assetsBase ?? defaultAssetsBase(), document.baseURI)).href;
     try {
-      const gltf = await loader.loadAsync(new URL(url, document.baseURI).href);
-      if (opts.textures === 'plain') {
-        gltf.scene.traverse((o) => {
-          const m = (o as THREE.Mesh).material as THREE.MeshStandardMaterial | undefined;
-          if (m?.isMeshStandardMaterial && !m.map) m.color.setHex(0xcfc3b8);
-        });
-      }
-      const avatar = new ArkitAvatar(canvas, renderer, gltf.scene, opts.background);
+      const abs = new URL(url, document.baseURI).href;
+      const res = await fetch(abs);
+      if (!res.ok) throw new Error(`HTTP ${res.status} ${res.statusText}`);
+      const scene = await parseGltf(await res.arrayBuffer(), abs, { renderer, transcoderPath, compressedTextures: opts.textures !== 'plain' });
+      const avatar = new ArkitAvatar(canvas, renderer, scene, opts.background);
       const known = ARKIT_BLENDSHAPES.filter((n) => avatar.targets.has(n));
       if (known.length === 0) {
         avatar.dispose();
@@ -92,8 +72,6 @@ export class ArkitAvatar {
       renderer.dispose();
       if (e instanceof FacePolicyError) throw e;
       throw new FacePolicyError('template-invalid', `The avatar ${url} could not be loaded: ${(e as Error).message}`);
-    } finally {
-      ktx2.dispose();
     }
   }
 

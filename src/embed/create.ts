@@ -1,4 +1,5 @@
-import { FacePlayer, type FaceOptions } from './face-player';
+import type { FaceOptions } from '../player/events';
+import { FacePlayer } from '../player/face-player';
 
 /**
  * A face in `target`: a canvas of your own, or any element, which gets a canvas filling it.

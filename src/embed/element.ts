@@ -1,6 +1,8 @@
-import type { LoadProgress } from '../model/loader';
-import type { BackendPreference } from '../../workers/protocol';
-import { FacePlayer, type AudioInput, type CameraOptions, type FaceEventMap, type FaceOptions } from './face-player';
+import type { BackendPreference } from '../core/protocol';
+import type { CameraOptions } from '../face/FaceRenderer';
+import type { AudioInput, FaceEventMap, FaceOptions } from '../player/events';
+import { FacePlayer } from '../player/face-player';
+import type { LoadProgress } from '../player/model-loader';
 
 // Constructed stylesheets: no <style> element, so a strict style-src needs no 'unsafe-inline',
 // and nothing leaks into (or in from) the host page.
@@ -170,7 +172,7 @@ export class FacePolicyElement extends HTMLElement {
   }
 
   /** Replays the last animation with its sound and records this face as a WebM video. */
-  recordWebM(): Promise<{ blob: Blob; mimeType: string }> {
+  recordWebM(): ReturnType<FacePlayer['recordWebM']> {
     return this.requireFace().recordWebM();
   }
 

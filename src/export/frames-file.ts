@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 
 /**
  * The frames file (.fpframes): a small JSON header followed by little-endian float32 arrays, so

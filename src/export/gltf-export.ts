@@ -1,6 +1,6 @@
 import * as THREE from 'three';
 import { GLTFExporter } from 'three/examples/jsm/exporters/GLTFExporter.js';
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { SeamAwareNormals } from '../face/normals';
 import type { FaceTemplate } from '../face/template';
 

@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { webmLastBlockSeconds, withWebMDuration } from './webm-duration';
 
 /** Preferred first: VP8 + Opus plays everywhere WebM plays and encodes fast in software. */

@@ -4,6 +4,40 @@ import { loadTemplate, type FaceTemplate, type TemplateLoadOptions } from './tem
 import { SeamAwareNormals } from './normals';
 import { JawFollower } from './jaw';
 
+export interface CameraOptions {
+  /** Vertical field of view, degrees (default 30). */
+  fov?: number;
+  /** Turn around the head, degrees; positive looks from the head's left (default 10.2). */
+  yaw?: number;
+  /** Degrees above the eyes (default 3.4). */
+  pitch?: number;
+  /** Distance as a multiple of the framing distance (default 1). */
+  distance?: number;
+}
+
+/**
+ * Points `camera` at `object` from the options' angles, at a distance that fits it (at distance 1
+ * its bounding sphere just fills the view); returns the point looked at. The one camera framing.
+ */
+export function frameCamera(camera: THREE.PerspectiveCamera, object: THREE.Object3D, c: CameraOptions): THREE.Vector3 {
+  const box = new THREE.Box3().setFromObject(object);
+  const center = box.getCenter(new THREE.Vector3());
+  const radius = Math.max(...box.getSize(new THREE.Vector3()).toArray()) * 0.5;
+  camera.fov = c.fov ?? 30;
+  const dist = (radius / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2))) * 0.967 * (c.distance ?? 1);
+  const yaw = THREE.MathUtils.degToRad(c.yaw ?? 10.2), pitch = THREE.MathUtils.degToRad(c.pitch ?? 3.4);
+  camera.near = dist / 100;
+  camera.far = dist * 100;
+  camera.position.set(
+    center.x + dist * Math.sin(yaw) * Math.cos(pitch),
+    center.y + dist * Math.sin(pitch),
+    center.z + dist * Math.cos(yaw) * Math.cos(pitch),
+  );
+  camera.lookAt(center);
+  camera.updateProjectionMatrix();
+  return center;
+}
+
 /**
  * A three.js view of the template head. It knows nothing about audio or models: callers hand it
  * whole vertex frames (`setVertices`) and it uploads positions and recomputed normals.
@@ -14,6 +48,7 @@ export class FaceRenderer {
   readonly camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
   private controls: OrbitControls;
   private template?: FaceTemplate;
+  private cameraOptions: CameraOptions = {};
   private normals?: SeamAwareNormals;
   private jaw?: JawFollower;
   private resizeObserver: ResizeObserver;
@@ -69,20 +104,17 @@ export class FaceRenderer {
     return template;
   }
 
-  /** Points the camera at the face from the front, at a distance that fits the head. */
+  /** Changes the camera (merged with the options set before) and frames the head again. */
+  setCamera(camera: CameraOptions): void {
+    this.cameraOptions = { ...this.cameraOptions, ...camera };
+    if (this.template) this.frame(this.template);
+  }
+
   private frame(template: FaceTemplate): void {
     template.scene.updateMatrixWorld(true);
-    const box = new THREE.Box3().setFromObject(template.driven);
-    const center = box.getCenter(new THREE.Vector3());
-    const size = box.getSize(new THREE.Vector3());
-    const radius = Math.max(size.x, size.y, size.z) * 0.5;
-    const dist = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 0.95;
-    this.camera.near = dist / 100;
-    this.camera.far = dist * 100;
-    this.camera.position.set(center.x + dist * 0.18, center.y + dist * 0.06, center.z + dist);
-    this.camera.updateProjectionMatrix();
-    this.controls.target.copy(center);
+    this.controls.target.copy(frameCamera(this.camera, template.driven, this.cameraOptions));
     this.controls.update();
+    this.dirty = true;
   }
 
   /** Uploads one vertex frame (vertexCount*3 floats, the driven mesh's local space). */

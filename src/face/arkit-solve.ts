@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 
 /**
  * The 52 ARKit blendshape names, in the order every weight vector of this project uses (the

@@ -2,7 +2,7 @@ import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { KTX2Loader } from 'three/examples/jsm/loaders/KTX2Loader.js';
 import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 
 /** The loaded template: the whole scene (eyes, teeth, ...) plus the one mesh the model drives. */
 export interface FaceTemplate {
@@ -34,11 +34,11 @@ export interface TemplateLoadOptions {
 const CLAY = 0xcfc3b8;
 
 /**
- * Loads a glTF head. Works for uncompressed files as well as meshopt/KTX2-compressed ones, so the
- * template stays swappable. Any quantized positions are expanded to Float32 and morph targets are
- * dropped: the model supplies whole vertex frames, and leftover influences would add on top.
+ * Parses a glTF file (binary or JSON, relative to `url`) with meshopt and KTX2 compression, or,
+ * with `compressedTextures: false`, without its KTX2 textures and clay-coloured where they were.
+ * The one glTF path of the template and of ArkitAvatar's heads.
  */
-export async function loadTemplate(data: ArrayBuffer, url: string, opts: TemplateLoadOptions): Promise<FaceTemplate> {
+export async function parseGltf(data: ArrayBuffer, url: string, opts: Omit<TemplateLoadOptions, 'drivenMesh'>): Promise<THREE.Group> {
   const loader = new GLTFLoader();
   loader.setMeshoptDecoder(MeshoptDecoder);
   let ktx2: KTX2Loader | undefined;
@@ -50,21 +50,31 @@ export async function loadTemplate(data: ArrayBuffer, url: string, opts: Templat
     ktx2 = new KTX2Loader().setTranscoderPath(opts.transcoderPath ?? '/vendor/basis/').detectSupport(opts.renderer);
     loader.setKTX2Loader(ktx2);
   }
-  let gltf;
   try {
-    const base = url.slice(0, url.lastIndexOf('/') + 1);
-    gltf = await loader.parseAsync(data, base);
-  } catch (e) {
-    throw new FacePolicyError('template-invalid', `The template ${url} is not a readable glTF file: ${(e as Error).message}`);
+    const { scene } = await loader.parseAsync(data, url.slice(0, url.lastIndexOf('/') + 1));
+    if (skipKtx2) {
+      scene.traverse((o) => {
+        const m = (o as THREE.Mesh).material as THREE.MeshStandardMaterial | undefined;
+        if (m?.isMeshStandardMaterial && !m.map) m.color.setHex(CLAY);
+      });
+    }
+    return scene;
   } finally {
     ktx2?.dispose();
   }
-  const scene = gltf.scene;
-  if (skipKtx2) {
-    scene.traverse((o) => {
-      const m = (o as THREE.Mesh).material as THREE.MeshStandardMaterial | undefined;
-      if (m?.isMeshStandardMaterial && !m.map) m.color.setHex(CLAY);
-    });
+}
+
+/**
+ * Loads a glTF head. Works for uncompressed files as well as meshopt/KTX2-compressed ones, so the
+ * template stays swappable. Any quantized positions are expanded to Float32 and morph targets are
+ * dropped: the model supplies whole vertex frames, and leftover influences would add on top.
+ */
+export async function loadTemplate(data: ArrayBuffer, url: string, opts: TemplateLoadOptions): Promise<FaceTemplate> {
+  let scene: THREE.Group;
+  try {
+    scene = await parseGltf(data, url, opts);
+  } catch (e) {
+    throw new FacePolicyError('template-invalid', `The template ${url} is not a readable glTF file: ${(e as Error).message}`);
   }
   let driven: THREE.Mesh | undefined;
   const names: string[] = [];

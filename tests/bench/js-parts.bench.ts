@@ -1,7 +1,7 @@
 import { test } from '@playwright/test';
-import { accumulate } from '../../src/policy/actions';
-import { ddimStep } from '../../src/policy/ddim';
-import { gaussianNoise } from '../../src/policy/stream';
+import { accumulate } from '../../src/core/actions';
+import { ddimStep } from '../../src/core/ddim';
+import { gaussianNoise } from '../../src/core/policy';
 import { f, manifest, stats, table, writeSection } from './lib';
 
 // The JavaScript part of a policy step (the "rest" column of the policy-step table) piece by

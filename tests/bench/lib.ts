@@ -68,7 +68,7 @@ export interface NativeResult {
 
 /** What the bench records in the page, next to window.__facepolicy (see instrument()). */
 export interface BenchRecord {
-  steps: { t: number; stream: number; first: number; stepMs: number; parts?: import('../../workers/protocol').StepParts }[];
+  steps: { t: number; stream: number; first: number; stepMs: number; parts?: import('../../src/core/protocol').StepParts }[];
   longTasks: { start: number; duration: number }[];
   onsets: number[];
   /** What the capture worklet delivered: batches, peak |sample|, longest near-silence (s). */

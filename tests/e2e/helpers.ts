@@ -1,7 +1,7 @@
 import { readFileSync } from 'node:fs';
 import { basename, resolve } from 'node:path';
 import type { Page } from '@playwright/test';
-import type { TestHook } from '../../src/ui/test-hook';
+import type { TestHook } from '../../src/demo/test-hook';
 
 export const FIXTURES = resolve(import.meta.dirname, '../../build/test-fixtures');
 export const fixture = (name: string) => resolve(FIXTURES, name);

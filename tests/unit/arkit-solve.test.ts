@@ -2,7 +2,7 @@ import { describe, expect, it } from 'vitest';
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { ARKIT_BLENDSHAPES, applyArkitWeights, arkitResidual, createArkitSolver, driveMorphTargets, solveArkitWeights } from '../../src/face/arkit-solve';
-import { FacePolicyError } from '../../src/errors';
+import { FacePolicyError } from '../../src/core/errors';
 import { MODEL_DIR, loadGolden } from './golden';
 import { readTemplateGlb } from './template-glb';
 

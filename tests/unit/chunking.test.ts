@@ -1,8 +1,9 @@
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
-import { validateManifest } from '../../src/model/manifest';
-import { AudioStream, PolicyStream, type PolicyGraphs } from '../../src/policy/stream';
+import { validateManifest } from '../../src/core/manifest';
+import { AudioStream, PolicyStream, type PolicyGraphs } from '../../src/core/policy';
+import { StreamWindows } from '../../src/core/windows';
 import { MODEL_DIR } from './golden';
 import { runPython } from './python';
 
@@ -26,10 +27,10 @@ cfg = ModelConfig.from_dict(inp['config'])
 print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'needed': [samples_needed(cfg, c) for c in inp['cs']],
                   'frames': [frames_for_samples(cfg, n) for n in inp['ns']]}))`,
       { config: (JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as { config: unknown }).config, cs, ns: [0, 1, 533, 534, 16000, 160000, 9_600_000] });
-    const l = loop();
-    expect(cs.map((c) => l.audioWindowStart(c))).toEqual(ref.start);
-    expect(cs.map((c) => l.samplesNeeded(c))).toEqual(ref.needed);
-    expect([0, 1, 533, 534, 16000, 160000, 9_600_000].map((n) => l.framesForSamples(n))).toEqual(ref.frames);
+    const w = new StreamWindows(manifest);
+    expect(cs.map((c) => w.audioWindowStart(c))).toEqual(ref.start);
+    expect(cs.map((c) => w.samplesNeeded(c))).toEqual(ref.needed);
+    expect([0, 1, 533, 534, 16000, 160000, 9_600_000].map((n) => w.frameCount(n))).toEqual(ref.frames);
   });
 
   it('gives each step the same window whether audio arrives whole or in uneven pieces', async () => {
@@ -40,20 +41,20 @@ print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'nee
     const l = loop();
     let fed = 0, piece = 0;
     const windows: Float32Array[] = [];
-    while (l.c < l.framesForSamples(audio.length) - 1) {
+    while (l.c < l.windows.frameCount(audio.length) - 1) {
       // Feed irregular chunks (microphone batches, file reads) until this step's audio is there.
-      while (streamed.received < Math.min(audio.length, l.samplesNeeded()) ) {
+      while (streamed.received < Math.min(audio.length, l.windows.samplesNeeded(l.c)) ) {
         const n = [384, 1000, 17, 4096][piece++ % 4];
         streamed.append(audio.subarray(fed, fed + n));
         fed = Math.min(audio.length, fed + n);
       }
-      const w = streamed.window(l.audioWindowStart(), l.audioWindow);
-      expect([...w]).toEqual([...whole.window(l.audioWindowStart(), l.audioWindow)]);
+      const w = streamed.window(l.windows.audioWindowStart(l.c), l.audioWindow);
+      expect([...w]).toEqual([...whole.window(l.windows.audioWindowStart(l.c), l.audioWindow)]);
       windows.push(w);
       await l.step(w);
-      streamed.discard(l.audioWindowStart()); // memory stays bounded
+      streamed.discard(l.windows.audioWindowStart(l.c)); // memory stays bounded
     }
-    expect(windows.length).toBe(Math.ceil((l.framesForSamples(audio.length) - 1) / manifest.windows.n_act));
+    expect(windows.length).toBe(Math.ceil((l.windows.frameCount(audio.length) - 1) / manifest.windows.n_act));
     // The first window starts before the audio: zeros there, the audio after.
     const first = whole.window(-100, 200);
     expect(first.subarray(0, 100).every((x) => x === 0)).toBe(true);
@@ -79,9 +80,9 @@ describe('the starting noise of each DDIM run', () => {
   it('is scaled by the manifest\'s initial_noise_scale', async () => {
     const scale = manifest.scheduler.initial_noise_scale ?? 1;
     const fromManifest = new PolicyStream(manifest, new Float32Array(V3), zeroGraphs, z);
-    expect(fromManifest.noiseScale).toBe(scale);
+    expect(fromManifest.initialNoiseScale).toBe(scale);
     const byHand = new PolicyStream(manifest, new Float32Array(V3), zeroGraphs, (k, n) => z(k, n).map((v) => v * scale));
-    byHand.noiseScale = 1;
+    byHand.initialNoiseScale = 1;
     const a = await fromManifest.step(window);
     const b = await byHand.step(window);
     expect(Math.max(...a.map((v) => Math.abs(v)))).toBeGreaterThan(0);

@@ -1,7 +1,7 @@
 import { describe, expect, it } from 'vitest';
 import { OfflineAudioContext } from 'web-audio-api';
 import { decodeAudioFile, mixToMono, sniffFormat, type AudioDecoder } from '../../src/audio/decode';
-import { FacePolicyError } from '../../src/errors';
+import { FacePolicyError } from '../../src/core/errors';
 import { fixture } from './fixtures';
 
 // web-audio-api's decodeAudioData (a Web Audio implementation for Node) stands in for the browser's.

@@ -3,7 +3,7 @@ import { resolve } from 'node:path';
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { createArkitSolver } from '../../src/face/arkit-solve';
-import { AnimationRecord } from '../../src/export/animation-record';
+import { AnimationRecord } from '../../src/player/animation-record';
 import { decodeFramesFile, encodeFramesFile } from '../../src/export/frames-file';
 import { GLTF_CLIP_ARKIT, GLTF_CLIP_VERTICES, GLTF_NODE_ARKIT, GLTF_NODE_VERTICES, MAX_VERTEX_ANIMATION_FRAMES, exportAnimationGltf } from '../../src/export/gltf-export';
 import { MODEL_DIR, loadGolden } from './golden';

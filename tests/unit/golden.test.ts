@@ -2,8 +2,8 @@ import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import * as ort from 'onnxruntime-web';
 import { beforeAll, describe, expect, it } from 'vitest';
-import { validateManifest, type Manifest } from '../../src/model/manifest';
-import { AudioStream, PolicyStream, type StepRecord } from '../../src/policy/stream';
+import { validateManifest, type Manifest } from '../../src/core/manifest';
+import { AudioStream, PolicyStream, type StepRecord } from '../../src/core/policy';
 import { OrtGraphs } from '../../workers/ort-graphs';
 import { loadGolden, maxAbs, MODEL_DIR, readBuffer } from './golden';
 import { readTemplateGlb } from './template-glb';
@@ -53,10 +53,10 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
     const noises = s.steps.map((st) => golden.f32(st.noise as string));
     const loop = new PolicyStream(manifest, template, graphs, (k) => noises[k]);
     loop.ddimSteps = s.ddim_steps;
-    loop.noiseScale = s.noise_scale ?? 1;
+    loop.initialNoiseScale = s.noise_scale ?? 1;
     const input = new AudioStream();
     input.append(audio);
-    const nFrames = loop.framesForSamples(audio.length);
+    const nFrames = loop.windows.frameCount(audio.length);
     expect(nFrames).toBe(s.n_frames);
     const frames: Float32Array[] = [template];
     const expected = golden.f32(s.frames);
@@ -64,8 +64,8 @@ describe('golden vectors (onnxruntime-web WASM in Node)', () => {
     const tol = golden.index.tolerance;
     for (const [k, st] of s.steps.entries()) {
       expect(loop.c).toBe(st.c);
-      expect(loop.audioWindowStart()).toBe(st.audio_window_start);
-      const window = input.window(loop.audioWindowStart(), loop.audioWindow);
+      expect(loop.windows.audioWindowStart(loop.c)).toBe(st.audio_window_start);
+      const window = input.window(loop.windows.audioWindowStart(loop.c), loop.audioWindow);
       expect(maxAbs(window, golden.f32(st.audio_window as string)), `step ${k} audio window`).toBe(0);
       let rec: StepRecord | undefined;
       frames.push(await loop.step(window, (r) => { rec = r; }));

@@ -1,9 +1,9 @@
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
-import { FacePolicyError } from '../../src/errors';
-import { loadModel, sha256Hex } from '../../src/model/loader';
-import { supportedSteps, validateManifest, type Manifest } from '../../src/model/manifest';
+import { FacePolicyError } from '../../src/core/errors';
+import { loadModel, sha256Hex } from '../../src/player/model-loader';
+import { supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
 import { MODEL_DIR, readBuffer } from './golden';
 
 const raw = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as Manifest;
@@ -35,13 +35,38 @@ describe('manifest validation', () => {
     const m = validateManifest(raw(), 'manifest.json');
     expect(m.vertex_count).toBeGreaterThan(0);
     expect(supportedSteps(m)[0]).toBe(1);
-    expect(supportedSteps(m)).toContain(m.scheduler.default_steps);
+    expect(supportedSteps(m)).toContain(m.scheduler.ddim_steps);
   });
 
   it('refuses another schema version with advice', () => {
-    const e = problem((m) => { m.schema_version = 2; });
+    const e = problem((m) => { m.schema_version = 3; });
     expect(e.code).toBe('manifest-invalid');
-    expect(e.message).toMatch(/schema_version 2, but this app reads version 1\. Re-export/);
+    expect(e.message).toMatch(/schema_version 3, but this app reads versions 1 and 2\. Re-export/);
+  });
+
+  it('reads version 1 with version 2\'s names: ddim_steps from default_steps, the look-ahead computed', () => {
+    const v1 = raw() as Manifest & { scheduler: { default_steps?: number } };
+    expect(v1.schema_version).toBe(1);
+    const m = validateManifest(v1, 'manifest.json');
+    expect(m.scheduler.ddim_steps).toBe(v1.scheduler.default_steps);
+    expect(m.windows.lookahead_samples).toBe(6668); // contract v2's value for these windows
+  });
+
+  it('reads version 2 and checks its look-ahead against the windows', () => {
+    const v2 = () => {
+      const m = raw() as Manifest & { scheduler: { default_steps?: number } };
+      m.schema_version = 2;
+      m.scheduler.ddim_steps = m.scheduler.default_steps!;
+      delete m.scheduler.default_steps;
+      m.windows.lookahead_samples = 6668;
+      return m;
+    };
+    const m = validateManifest(v2(), 'manifest.json');
+    expect([m.scheduler.ddim_steps, m.windows.lookahead_samples]).toEqual([1, 6668]);
+    const e = problem((x) => Object.assign(x, v2(), { windows: { ...v2().windows, lookahead_samples: 6000 } }));
+    expect(e.message).toMatch(/windows.lookahead_samples is 6000, but audio_window - audio_left - floor\(n_obs \* sample_rate \/ fps\) = 6668/);
+    const noSteps = problem((x) => { Object.assign(x, v2()); delete (x.scheduler as Partial<Manifest['scheduler']>).ddim_steps; });
+    expect(noSteps.message).toMatch(/scheduler.ddim_steps undefined is not among the listed step counts/);
   });
 
   it.each([

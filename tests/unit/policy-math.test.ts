@@ -1,6 +1,6 @@
 import { describe, expect, it } from 'vitest';
-import { accumulate, maxScaledNorm, scale, solveNorm, unscale } from '../../src/policy/actions';
-import { ddimSample, ddimStep, ddimTimesteps } from '../../src/policy/ddim';
+import { accumulate, maxScaledNorm, scale, solveNorm, unscale } from '../../src/core/actions';
+import { ddimSample, ddimStep, ddimTimesteps } from '../../src/core/ddim';
 import { runPython } from './python';
 
 function rng(seed: number): () => number {

@@ -1,6 +1,6 @@
 import { describe, expect, it } from 'vitest';
 import { parseWav } from '../../src/audio/wav';
-import { FacePolicyError } from '../../src/errors';
+import { FacePolicyError } from '../../src/core/errors';
 import { fixture, maxAbsDiff, reference } from './fixtures';
 
 // name, channels, rate, what the description must say

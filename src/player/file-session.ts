@@ -1,10 +1,11 @@
-import type { DecodedAudio } from '../audio/wav';
-import { FacePolicyError } from '../errors';
 import { mixToMono } from '../audio/decode';
 import { StreamingResampler } from '../audio/resample';
+import type { DecodedAudio } from '../audio/wav';
+import { FacePolicyError } from '../core/errors';
+import type { Manifest } from '../core/manifest';
+import { StreamWindows } from '../core/windows';
 import { FrameTimeline } from '../face/timeline';
-import type { InferenceClient, FramesEvent } from '../inference/client';
-import type { Manifest } from '../model/manifest';
+import type { FramesEvent, InferenceClient } from './inference-client';
 
 export interface FileSessionOptions {
   ddimSteps: number;
@@ -41,7 +42,7 @@ export class FileSession {
   readonly context: AudioContext;
   readonly timeline: FrameTimeline;
   readonly duration: number;
-  private readonly stream: number;
+  readonly streamId: number;
   private readonly mono: Float32Array;
   private readonly resampler: StreamingResampler;
   private readonly audioSamples: number; // input length at the model rate
@@ -80,23 +81,19 @@ export class FileSession {
     this.mono = mixToMono(audio.channels);
     this.duration = this.mono.length / audio.sampleRate;
     this.resampler = new StreamingResampler(audio.sampleRate, manifest.sample_rate);
+    const windows = new StreamWindows(manifest);
     this.audioSamples = Math.round((this.mono.length * manifest.sample_rate) / audio.sampleRate);
-    this.totalFrames = Math.max(1, Math.ceil((this.audioSamples * manifest.fps) / manifest.sample_rate - 1e-9));
+    this.totalFrames = windows.frameCount(this.audioSamples);
     this.timeline = new FrameTimeline(manifest.fps, template.length, Infinity, template);
     this.rebuffer = opts.startBuffer ?? 0.6;
     this.modelRate = manifest.sample_rate;
-    this.stepSamples = Math.ceil((manifest.windows.n_act * manifest.sample_rate) / manifest.fps);
-    const w = manifest.windows;
-    // What the first step (c = 0) waits for (contract section 6); later steps report theirs.
-    this.nextSamplesNeeded = Math.floor(((1 - w.n_obs) * manifest.sample_rate) / manifest.fps + 0.5) - w.audio_left + w.audio_window;
-    this.stream = client.start(opts.ddimSteps);
+    this.stepSamples = windows.stepSamples;
+    // What the first step (c = 0) waits for; later steps report theirs.
+    this.nextSamplesNeeded = windows.samplesNeeded(0);
+    this.streamId = client.start(opts.ddimSteps);
     this.feed();
     // Feeding and scheduling run on a timer too, so they continue in a background tab.
     this.timer = setInterval(() => this.tick(), 100) as unknown as number;
-  }
-
-  get streamId(): number {
-    return this.stream;
   }
 
   /** Called by the owner for each frames message of this stream. */
@@ -148,14 +145,14 @@ export class FileSession {
     if (this.fedInput >= this.mono.length) {
       this.send(this.resampler.flush());
       this.endSent = true;
-      this.client.end(this.stream);
+      this.client.end(this.streamId);
     }
   }
 
   private send(samples: Float32Array): void {
     if (samples.length === 0) return;
     this.sentSamples += samples.length;
-    this.client.pushAudio(this.stream, samples);
+    this.client.pushAudio(this.streamId, samples);
   }
 
   private tick(): void {
@@ -229,7 +226,7 @@ export class FileSession {
     if (this.state === 'stopped' || this.state === 'ended') return;
     this.state = 'stopped';
     clearInterval(this.timer);
-    this.client.stop(this.stream);
+    this.client.stop(this.streamId);
     for (const s of this.sources) { try { s.stop(); } catch { /* not started */ } }
     void this.context.close();
   }

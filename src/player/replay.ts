@@ -1,4 +1,4 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import type { AnimationRecord } from './animation-record';
 
 /**

@@ -1,5 +1,5 @@
 import type { DecodedAudio } from '../audio/wav';
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from '../core/errors';
 import { solveArkitWeights, type ArkitSolver } from '../face/arkit-solve';
 
 export interface AnimationRecordOptions {

@@ -1,4 +1,4 @@
-import type { BackendInfo, SelfTestResult } from '../../workers/protocol';
+import type { BackendInfo, SelfTestResult } from '../core/protocol';
 
 /**
  * window.__facepolicy: a small, stable view of the app's state for end-to-end tests and for

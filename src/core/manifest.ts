@@ -1,11 +1,15 @@
-import { FacePolicyError } from '../errors';
+import { FacePolicyError } from './errors';
+import { StreamWindows } from './windows';
 
 /**
  * The model contract (docs/model-contract.md), as the browser reads it. Everything the runtime
  * knows about a model comes from here; `validateManifest` refuses anything inconsistent before a
  * single graph is loaded, so a bad export fails with a message instead of a garbled face.
+ * Versions 1 and 2 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
+ * `windows.lookahead_samples`). The `config` block is provenance only: nothing here reads it.
  */
-export const SCHEMA_VERSION = 1;
+export const SCHEMA_VERSION = 2;
+export const SCHEMA_VERSIONS_READ = [1, 2];
 
 export interface TensorSpec {
   name: string;
@@ -34,6 +38,8 @@ export interface Manifest {
     audio_left: number;
     audio_right: number;
     audio_window: number;
+    /** Audio a step needs after its first emitted frame's time (v2; computed for v1). */
+    lookahead_samples: number;
   };
   actions: { eps: number; beta: number; leak: number };
   scheduler: {
@@ -44,7 +50,8 @@ export interface Manifest {
     alphas_cumprod: number[];
     /** alpha-bar after the last DDIM step (1: the clean sample). */
     final_alphas_cumprod: number;
-    default_steps: number;
+    /** DDIM steps per policy step unless the page asks for others (v1: `default_steps`). */
+    ddim_steps: number;
     /** Standard deviation of DDIM's starting sample (a sampling temperature); absent = 1. */
     initial_noise_scale?: number;
     timesteps: Record<string, number[]>;
@@ -74,11 +81,12 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   if (typeof raw !== 'object' || raw === null) {
     throw new FacePolicyError('manifest-invalid', `${url} is not a JSON object.`);
   }
-  if (m.schema_version !== SCHEMA_VERSION) {
+  if (!SCHEMA_VERSIONS_READ.includes(m.schema_version)) {
     throw new FacePolicyError('manifest-invalid',
-      `${url} has schema_version ${JSON.stringify(m.schema_version)}, but this app reads version ${SCHEMA_VERSION}. ` +
+      `${url} has schema_version ${JSON.stringify(m.schema_version)}, but this app reads versions ${SCHEMA_VERSIONS_READ.join(' and ')}. ` +
       'Re-export the model with the matching training code, or update the app.');
   }
+  const v1 = m.schema_version === 1;
   const num = (path: string, v: unknown, test: (x: number) => boolean, what: string) => {
     if (typeof v !== 'number' || !Number.isFinite(v) || !test(v)) fail(`${path} must be ${what} (got ${JSON.stringify(v)})`);
   };
@@ -98,13 +106,21 @@ export function validateManifest(raw: unknown, url: string): Manifest {
     if (!Array.isArray(slice) || slice[0] !== w.n_obs - 1 || slice[1] !== w.n_obs - 1 + w.n_act) {
       fail(`windows.executed_slice is ${JSON.stringify(slice)}; this runtime executes [n_obs - 1, n_obs - 1 + n_act] = [${w.n_obs - 1}, ${w.n_obs - 1 + w.n_act}]`);
     }
-    const expected = w.audio_left + Math.ceil((w.horizon * m.sample_rate) / m.fps - 1e-9) + w.audio_right;
+    const windows = new StreamWindows(m);
+    const expected = windows.expectedAudioWindow;
     if (w.audio_window !== expected) fail(`windows.audio_window is ${w.audio_window}, but audio_left + ceil(horizon * sample_rate / fps) + audio_right = ${expected}`);
+    const lookahead = windows.lookaheadSamples;
+    if (v1) w.lookahead_samples = lookahead;
+    else if (w.lookahead_samples !== lookahead) {
+      fail(`windows.lookahead_samples is ${JSON.stringify(w.lookahead_samples)}, but audio_window - audio_left - floor(n_obs * sample_rate / fps) = ${lookahead}`);
+    }
   }
   const a = m.actions ?? ({} as Manifest['actions']);
   num('actions.eps', a.eps, (x) => x > 0, 'positive');
   num('actions.beta', a.beta, (x) => x > 0, 'positive');
   num('actions.leak', a.leak, (x) => x >= 0 && x < 1, 'in [0, 1)');
+  // Version 1 named the step count default_steps.
+  if (v1 && m.scheduler) m.scheduler.ddim_steps = (m.scheduler as { default_steps?: number }).default_steps as number;
   validateScheduler(m.scheduler, fail);
   validateGraphs(m, fail);
   const t = m.template;
@@ -154,7 +170,7 @@ function validateScheduler(s: Manifest['scheduler'] | undefined, fail: (m: strin
       break;
     }
   }
-  if (!(String(s.default_steps) in table)) fail(`scheduler.default_steps ${s.default_steps} is not among the listed step counts`);
+  if (!(String(s.ddim_steps) in table)) fail(`scheduler.ddim_steps ${s.ddim_steps} is not among the listed step counts`);
   const scale = s.initial_noise_scale;
   if (scale !== undefined && !(typeof scale === 'number' && scale > 0 && scale <= 1)) {
     fail(`scheduler.initial_noise_scale must be a number in (0, 1], got ${JSON.stringify(scale)}`);

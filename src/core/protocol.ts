@@ -3,10 +3,10 @@
  * face's state; the page owns audio, clocks and rendering. Frames travel as transferable
  * Float32Arrays (n_act frames of vertex_count*3 floats, the driven mesh's local space).
  */
-import type { FacePolicyErrorCode } from '../src/errors';
-import type { Manifest } from '../src/model/manifest';
-import type { Backend } from './ort-graphs';
+import type { FacePolicyErrorCode } from './errors';
+import type { Manifest } from './manifest';
 
+export type Backend = 'webgpu' | 'wasm';
 export type BackendPreference = 'auto' | Backend;
 
 export type ToWorker =
@@ -49,7 +49,7 @@ export interface GoldenStream {
   nFrames: number;
   ddimSteps: number;
   /** Standard deviation the run's starting noise was scaled to. */
-  noiseScale: number;
+  initialNoiseScale: number;
   /** Largest allowed vertex error, in the template's units. */
   tolerance: number;
 }

@@ -1,5 +1,5 @@
-import { FacePolicyError } from '../errors';
-import { GRAPH_NAMES, validateManifest, type GraphName, type Manifest } from './manifest';
+import { FacePolicyError } from '../core/errors';
+import { GRAPH_NAMES, validateManifest, type GraphName, type Manifest } from '../core/manifest';
 
 export interface LoadedModel {
   baseUrl: string;
@@ -25,7 +25,7 @@ export async function loadModel(
 ): Promise<LoadedModel> {
   const base = baseUrl.endsWith('/') ? baseUrl : `${baseUrl}/`;
   const manifestUrl = `${base}manifest.json`;
-  const text = await fetchText(manifestUrl, fetchFn);
+  const text = await (await request(manifestUrl, fetchFn)).text();
   let raw: unknown;
   try {
     raw = JSON.parse(text);
@@ -54,11 +54,6 @@ export async function loadModel(
   }));
   const graphs = Object.fromEntries(GRAPH_NAMES.map((g, i) => [g, buffers[i]])) as Record<GraphName, ArrayBuffer>;
   return { baseUrl: base, manifest, graphs, template: buffers[buffers.length - 1] };
-}
-
-async function fetchText(url: string, fetchFn: typeof fetch): Promise<string> {
-  const res = await request(url, fetchFn);
-  return res.text();
 }
 
 async function request(url: string, fetchFn: typeof fetch): Promise<Response> {

@@ -1,128 +1,51 @@
 import * as THREE from 'three';
 import { decodeAudioFile } from '../audio/decode';
 import type { DecodedAudio } from '../audio/wav';
-import { FacePolicyError, toFacePolicyError, type FacePolicyErrorCode } from '../errors';
-import { FaceRenderer } from '../face/FaceRenderer';
-import type { FaceTemplate } from '../face/template';
-import type { FramesEvent, InferenceClient } from '../inference/client';
-import type { LoadedModel, LoadProgress } from '../model/loader';
-import { supportedSteps } from '../model/manifest';
-import { FileSession } from '../stream/file-session';
-import { MicSession } from '../stream/mic-session';
-import type { BackendInfo, BackendPreference } from '../../workers/protocol';
+import { FacePolicyError, toFacePolicyError, type FacePolicyErrorCode } from '../core/errors';
+import { supportedSteps, type Manifest } from '../core/manifest';
+import type { BackendInfo, SelfTestResult } from '../core/protocol';
 import { createArkitSolver, solveArkitWeights, type ArkitSolver } from '../face/arkit-solve';
-import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from '../export/animation-record';
+import { FaceRenderer, type CameraOptions } from '../face/FaceRenderer';
+import type { FaceTemplate } from '../face/template';
 import { encodeFramesFile } from '../export/frames-file';
-import { exportAnimationGltf, exportTemplateOf } from '../export/gltf-export';
-import { ReplaySession } from '../export/replay';
+import { exportAnimationGltf, exportTemplateOf, type GltfExportInput } from '../export/gltf-export';
 import { recordWebM } from '../export/webm-recorder';
-import { defaultAssetsBase } from './assets';
+import { defaultAssetsBase } from '../embed/assets';
+import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from './animation-record';
+import type { AudioInput, EndDetail, FaceEventMap, FaceOptions } from './events';
+import { FileSession } from './file-session';
+import { loadGoldenStream } from './golden';
+import type { FramesEvent, InferenceClient } from './inference-client';
+import { MicSession } from './mic-session';
+import type { LoadedModel, LoadProgress } from './model-loader';
+import { ReplaySession } from './replay';
 import { SharedModel } from './shared-model';
-
-export interface CameraOptions {
-  /** Vertical field of view, degrees (default 30). */
-  fov?: number;
-  /** Turn around the head, degrees; positive looks from the head's left (default 10). */
-  yaw?: number;
-  /** Degrees above the eyes (default 3.4). */
-  pitch?: number;
-  /** Distance as a multiple of the framing distance (default 1). */
-  distance?: number;
-}
-
-export interface FaceOptions {
-  /** URL of a model folder (the one holding manifest.json), relative to the page. */
-  model?: string;
-  /** URL of the library's runtime files (ort/, basis/); default: the folder the library was loaded from. */
-  assetsBase?: string;
-  /** DDIM steps per policy step (default: the model's own default). */
-  ddimSteps?: number;
-  backend?: BackendPreference;
-  /** WASM threads (0 = choose; more than 1 needs a cross-origin isolated page). */
-  threads?: number;
-  /** Background colour (any CSS colour three.js parses). */
-  background?: string;
-  /**
-   * "plain" leaves out the template's KTX2 (Basis) textures and draws it in a clay colour. Needed
-   * under a Content-Security-Policy without 'unsafe-eval': three.js's Basis transcoder compiles
-   * code at run time. Default "all".
-   */
-  textures?: 'all' | 'plain';
-  camera?: CameraOptions;
-  /** Solve the template's ARKit blendshape weights for every frame (in the `frame` event). */
-  arkit?: boolean;
-  /** Seconds of animation kept for export (default 120 for files, 30 for the microphone; a minute of the default head is 58 MB). */
-  recordSeconds?: number;
-}
-
-export interface FrameDetail {
-  /** Model frame index (frame 0 is the rest pose); its time is index / fps. */
-  index: number;
-  /** Seconds into the audio. */
-  time: number;
-  /** The driven mesh's vertices (vertexCount * 3, its local space). Do not modify. */
-  vertices: Float32Array;
-  /** 52 weights in 0..1, named by `FacePlayer.arkitNames`, when the `arkit` option is on. */
-  arkitWeights?: Float32Array;
-}
-
-export interface ReadyDetail {
-  backend: BackendInfo;
-  model: string;
-  vertexCount: number;
-  fps: number;
-}
-
-export interface EndDetail {
-  reason: 'ended' | 'stopped';
-  /** Frames recorded (frame 0, the rest pose, included). */
-  frames: number;
-  /** Times a file's playback paused because the model fell behind (0 on a fast enough machine). */
-  stalls: number;
-}
-
-export interface ErrorDetail {
-  code: FacePolicyErrorCode;
-  message: string;
-}
-
-/** Events a face fires (on the element, or on the FacePlayer of `createFace`). */
-export interface FaceEventMap {
-  progress: CustomEvent<LoadProgress>;
-  ready: CustomEvent<ReadyDetail>;
-  backend: CustomEvent<BackendInfo>;
-  frame: CustomEvent<FrameDetail>;
-  error: CustomEvent<ErrorDetail>;
-  end: CustomEvent<EndDetail>;
-}
-
-/** Audio handed over already decoded. */
-export type AudioInput = AudioBuffer | { sampleRate: number; channels: Float32Array[] } | { sampleRate: number; samples: Float32Array };
 
 type Session = FileSession | MicSession;
 
 /** A template parses in well under a second; far longer means its texture transcoder never started. */
 const TEMPLATE_TIMEOUT_S = 20;
 
-/** Reports (once) when `p` is still pending after `seconds`; `p` itself is passed through. */
-function withWatchdog<T>(p: Promise<T>, seconds: number, onLate: () => void): Promise<T> {
-  const timer = setTimeout(onLate, seconds * 1000);
-  return p.finally(() => clearTimeout(timer));
-}
-
 /**
- * One talking face on a canvas: loads a model (shared with every other face on the page that
- * uses the same one), plays files, decoded buffers or the microphone through the shared worker,
- * and fires events. The custom element and `createFace` are thin wrappers around this.
+ * One talking face on a canvas, the one runtime of the element, `createFace` and the demo page:
+ * loads a model (shared with every other face on the page that uses the same one), plays files,
+ * decoded buffers or the microphone through the shared worker, records what played for export,
+ * and fires events. The custom element, `createFace` and src/demo/ are thin layers over this.
  */
 export class FacePlayer extends EventTarget {
   /** @internal The three.js view (its scene, camera and WebGL renderer). */
   readonly renderer: FaceRenderer;
+  /** @internal Called with every display frame's vertices (the demo's plot and test hook). */
+  onDraw?: (vertices: Float32Array) => void;
+  /** @internal Where the last load's time went (ms): download + sha256, template parse, sessions + warm-up. */
+  loadMs?: { fetchAndVerify: number; template: number; backend: number };
+  /** @internal Main-thread ms of each ARKit solve of the current recording. */
+  readonly arkitMs: number[] = [];
   private options: FaceOptions;
   private shared?: SharedModel;
   private model?: LoadedModel;
   private client?: InferenceClient;
-  private template?: FaceTemplate;
+  private faceTemplate?: FaceTemplate;
   private rest?: Float32Array;
   private unlisten?: () => void;
   private session?: Session;
@@ -140,6 +63,8 @@ export class FacePlayer extends EventTarget {
   /** Model frames received but not yet shown (fired as `frame` when their time comes). */
   private pending = new Map<number, Float32Array>();
   private nextFrame = 1;
+  /** Counts play requests: only the latest one starts playing (an older decode is dropped). */
+  private playRequest = 0;
   private arkit?: ArkitSolver;
   private loading?: Promise<void>;
   private loadError?: FacePolicyError;
@@ -152,12 +77,9 @@ export class FacePlayer extends EventTarget {
     this.options = { ...options };
     this.renderer = new FaceRenderer(canvas);
     if (options.background) this.setBackground(options.background);
+    if (options.camera) this.renderer.setCamera(options.camera);
     this.renderer.onBeforeRender = () => this.drawFrame();
     this.renderer.start();
-  }
-
-  private get events(): EventTarget {
-    return this.target ?? this;
   }
 
   override addEventListener<K extends keyof FaceEventMap>(type: K, listener: (e: FaceEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
@@ -167,7 +89,7 @@ export class FacePlayer extends EventTarget {
   }
 
   private fire<K extends keyof FaceEventMap>(type: K, detail: FaceEventMap[K]['detail']): void {
-    this.events.dispatchEvent(new CustomEvent(type, { detail }));
+    (this.target ?? this).dispatchEvent(new CustomEvent(type, { detail }));
   }
 
   private fail(e: unknown, fallback: FacePolicyErrorCode, context: string): FacePolicyError {
@@ -184,8 +106,31 @@ export class FacePlayer extends EventTarget {
     return this.client?.info;
   }
 
+  /** The loaded model's manifest (contract v2 fields, whichever version the folder has). */
+  get manifest(): Manifest | undefined {
+    return this.model?.manifest;
+  }
+
   get fps(): number {
     return this.model?.manifest.fps ?? 0;
+  }
+
+  /**
+   * The model's look-ahead: the audio a policy step needs after the time of its first frame, so
+   * the least a live source's face can lag its voice. Undefined until a model is loaded.
+   */
+  get lookahead(): { samples: number; seconds: number } | undefined {
+    const m = this.model?.manifest;
+    return m && { samples: m.windows.lookahead_samples, seconds: m.windows.lookahead_samples / m.sample_rate };
+  }
+
+  /** The DDIM step counts the model supports, ascending, and the count in use. */
+  get ddimStepCounts(): number[] {
+    return this.model ? supportedSteps(this.model.manifest) : [];
+  }
+
+  get ddimSteps(): number {
+    return this.options.ddimSteps ?? this.model?.manifest.scheduler.ddim_steps ?? 0;
   }
 
   /** Names of the weights in `FrameDetail.arkitWeights`. */
@@ -196,6 +141,11 @@ export class FacePlayer extends EventTarget {
   /** Playing a file or the microphone. */
   get playing(): 'file' | 'mic' | null {
     return this.session instanceof FileSession ? 'file' : this.session instanceof MicSession ? 'mic' : null;
+  }
+
+  /** @internal The loaded template (its scene, driven mesh, rest pose and morph targets). */
+  get template(): FaceTemplate | undefined {
+    return this.faceTemplate;
   }
 
   /** Loads a model folder (default: the `model` option); resolves when the face can play. */
@@ -213,28 +163,32 @@ export class FacePlayer extends EventTarget {
     this.releaseModel();
     const base = new URL(modelUrl.endsWith('/') ? modelUrl : `${modelUrl}/`, document.baseURI).href;
     const assetsBase = new URL(this.options.assetsBase ?? defaultAssetsBase(), document.baseURI).href;
-    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, assetsBase }, this.onProgress);
+    const wasmPaths = this.options.bundledOrt ? undefined : new URL('ort/', assetsBase).href;
+    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, wasmPaths }, this.onProgress);
     this.shared = shared;
     try {
+      const t0 = performance.now();
       const model = await shared.model;
       const m = model.manifest;
-      const template = await withWatchdog(this.renderer.load(model.template, base + m.template.file, {
-        drivenMesh: m.template.mesh,
-        transcoderPath: new URL('basis/', assetsBase).href,
-        compressedTextures: this.options.textures !== 'plain',
-      }), TEMPLATE_TIMEOUT_S, () => this.fail(new FacePolicyError('template-invalid',
+      const tFetched = performance.now();
+      // Reported (once) when still pending: a template parses in well under a second.
+      const watchdog = setTimeout(() => this.fail(new FacePolicyError('template-invalid',
         `The template ${m.template.file} has not finished loading after ${TEMPLATE_TIMEOUT_S} s. If its textures are KTX2 and this page's ` +
-        'Content-Security-Policy has no \'unsafe-eval\', the texture transcoder cannot run: set textures="plain" (the textures option).'), 'template-invalid', ''));
+        'Content-Security-Policy has no \'unsafe-eval\', the texture transcoder cannot run: set textures="plain" (the textures option).'), 'template-invalid', ''), TEMPLATE_TIMEOUT_S * 1000);
+      const template = await this.renderer.load(model.template, base + m.template.file, {
+        drivenMesh: m.template.mesh, transcoderPath: new URL('basis/', assetsBase).href, compressedTextures: this.options.textures !== 'plain',
+      }).finally(() => clearTimeout(watchdog));
       if (template.vertexCount !== m.vertex_count) {
         throw new FacePolicyError('template-invalid', `${m.template.file} has ${template.vertexCount} vertices in "${m.template.mesh}", the manifest expects ${m.vertex_count}. Re-export the model.`);
       }
+      const tTemplate = performance.now();
       const client = await shared.client(template.restPositions);
       if (this.shared !== shared || this.disposed) return; // replaced or disposed meanwhile
+      this.loadMs = { fetchAndVerify: tFetched - t0, template: tTemplate - tFetched, backend: performance.now() - tTemplate };
       this.model = model;
-      this.template = template;
+      this.faceTemplate = template;
       this.rest = template.restPositions;
       this.client = client;
-      this.applyCamera(template);
       if (this.options.ddimSteps !== undefined) this.checkSteps(this.options.ddimSteps);
       this.arkit = undefined;
       if (this.options.arkit) this.arkitSolver(); // a template without ARKit targets fails now, not mid-stream
@@ -242,6 +196,7 @@ export class FacePlayer extends EventTarget {
         frames: (e) => this.onFrames(e),
         done: (e) => {
           if (!(this.session instanceof FileSession) || e.stream !== this.session.streamId) return;
+          if (e.clampedActions > 0) console.warn(`${e.clampedActions} actions were outside the inverse's domain`);
           this.sessionDone = true;
           this.session.onDone();
           if (this.finishing) this.endSession('ended');
@@ -264,7 +219,7 @@ export class FacePlayer extends EventTarget {
   }
 
   private checkSteps(steps: number): void {
-    const ok = supportedSteps(this.model!.manifest);
+    const ok = this.ddimStepCounts;
     if (!ok.includes(steps)) throw new FacePolicyError('inference-failed', `This model supports DDIM step counts ${ok.join(', ')}, not ${steps}.`);
   }
 
@@ -276,20 +231,22 @@ export class FacePlayer extends EventTarget {
     throw this.fail(new FacePolicyError('model-load-failed', 'The face has no model yet: call load() (or set the "model" attribute) first.'), 'model-load-failed', '');
   }
 
-  private get steps(): number {
-    return this.options.ddimSteps ?? this.model!.manifest.scheduler.default_steps;
-  }
-
-  /** Plays an audio file (any format the browser decodes; WAV through our own parser). */
+  /**
+   * Plays an audio file (any format the browser decodes; WAV through our own parser). The last
+   * play request wins: a file still decoding when another play (or the microphone) is asked for
+   * is dropped, and what plays is stopped only when the new sound is ready.
+   */
   async playFile(file: Blob, name = (file as File).name ?? 'audio'): Promise<void> {
     await this.loaded();
+    const request = ++this.playRequest;
     let audio: DecodedAudio;
     try {
       audio = await decodeAudioFile(await file.arrayBuffer(), name, new OfflineAudioContext(1, 1, 48000));
     } catch (e) {
+      if (request !== this.playRequest) return;
       throw this.fail(e, 'audio-corrupt', `${name} could not be played`);
     }
-    this.playDecoded(audio);
+    if (request === this.playRequest) this.playDecoded(audio, name);
   }
 
   /** Fetches and plays an audio file. */
@@ -309,6 +266,7 @@ export class FacePlayer extends EventTarget {
   /** Plays audio that is already decoded (an AudioBuffer, or channels at a sample rate). */
   async playBuffer(input: AudioInput): Promise<void> {
     await this.loaded();
+    ++this.playRequest;
     const channels = 'getChannelData' in input
       ? Array.from({ length: input.numberOfChannels }, (_, c) => input.getChannelData(c).slice())
       : 'samples' in input ? [input.samples] : input.channels;
@@ -316,16 +274,19 @@ export class FacePlayer extends EventTarget {
     if (channels.some((ch) => ch.some((v) => !Number.isFinite(v)))) {
       throw this.fail(new FacePolicyError('audio-corrupt', 'playBuffer was given samples that are NaN or infinite.'), 'audio-corrupt', '');
     }
-    this.playDecoded({ sampleRate: input.sampleRate, channels, description: `buffer, ${channels.length} ch, ${input.sampleRate} Hz` });
+    this.playDecoded({ sampleRate: input.sampleRate, channels, description: `buffer, ${channels.length} ch, ${input.sampleRate} Hz` }, 'buffer');
   }
 
-  private playDecoded(audio: DecodedAudio): void {
+  private playDecoded(audio: DecodedAudio, source: string): void {
     this.stop();
     const m = this.model!.manifest;
     try {
       const s: FileSession = new FileSession(audio, this.client!, m, this.rest!, {
-        ddimSteps: this.steps,
-        onStatus: (st) => { this.stalls = st.stalls; },
+        ddimSteps: this.ddimSteps,
+        onStatus: (st) => {
+          this.stalls = st.stalls;
+          if (this.session === s) this.fire('status', { source: 'file', ...st });
+        },
         // The sound is over. On a busy machine the model can still owe a few frames (the clock only
         // stops for a stall between checks): they are still fired and recorded before `end`.
         onEnded: () => {
@@ -334,7 +295,7 @@ export class FacePlayer extends EventTarget {
           else { this.finishing = true; this.emitFrames(Infinity); }
         },
       });
-      this.beginRecording(audio); // frames arrive from the worker later, never before this
+      this.beginRecording(audio, source); // frames arrive from the worker later, never before this
       this.setSession(s);
     } catch (e) {
       throw this.fail(e, 'audio-unsupported', 'The audio could not be played');
@@ -344,6 +305,7 @@ export class FacePlayer extends EventTarget {
   /** Drives the face from the microphone until stop(). */
   async startMic(): Promise<void> {
     await this.loaded();
+    ++this.playRequest;
     this.stop();
     const m = this.model!.manifest;
     // The captured audio is joined into the recording when the microphone stops.
@@ -352,10 +314,12 @@ export class FacePlayer extends EventTarget {
     const maxSamples = seconds * m.sample_rate;
     let kept = 0;
     try {
-      const s = await MicSession.start(this.client!, m, this.rest!, this.steps, undefined, (samples) => {
+      const s: MicSession = await MicSession.start(this.client!, m, this.rest!, this.ddimSteps, (st) => {
+        if (this.session === s) this.fire('status', { source: 'mic', device: s.deviceLabel, ...st });
+      }, (samples) => {
         if (kept < maxSamples) { batches.push(samples.slice()); kept += samples.length; }
       });
-      this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' }, seconds);
+      this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' }, 'microphone', seconds);
       this.micAudio = batches;
       this.setSession(s);
     } catch (e) {
@@ -384,13 +348,13 @@ export class FacePlayer extends EventTarget {
 
   /** Turns the per-frame ARKit solve (`frame` event's `arkitWeights`) on or off. */
   setArkit(on: boolean): void {
-    if (on && this.template) this.arkitSolver();
+    if (on && this.faceTemplate) this.arkitSolver();
     this.options.arkit = on;
   }
 
   setCamera(camera: CameraOptions): void {
     this.options.camera = { ...this.options.camera, ...camera };
-    if (this.template) this.applyCamera(this.template);
+    this.renderer.setCamera(camera);
   }
 
   /** What has been played since the last play call (frames and audio), for export. */
@@ -398,11 +362,28 @@ export class FacePlayer extends EventTarget {
     return this.recording;
   }
 
-  private beginRecording(audio: DecodedAudio, maxSeconds = this.options.recordSeconds ?? DEFAULT_RECORD_SECONDS): void {
-    this.recording = new AnimationRecord({
-      fps: this.model!.manifest.fps, rest: this.rest!, audio, source: this.model!.manifest.name, maxSeconds,
-    });
+  /** @internal The face due now and the clock it is due on (seconds of the file heard; page seconds otherwise). */
+  now(): { time: number; vertices: Float32Array } | undefined {
+    const s = this.replay ?? this.session;
+    if (!s) return undefined;
+    return { time: s instanceof MicSession ? performance.now() / 1000 : s.playbackTime, vertices: s.sample() };
+  }
+
+  /** @internal Runs the model's golden streaming case on the backend in use (a self-test of this browser). */
+  async selfTest(): Promise<SelfTestResult> {
+    await this.loaded();
+    return this.client!.selfTest(await loadGoldenStream(this.model!));
+  }
+
+  /** @internal Destroys the worker's WebGPU device, as a GPU reset would (tests of the fallback). */
+  loseGpuDevice(): void {
+    this.client?.loseGpuDevice();
+  }
+
+  private beginRecording(audio: DecodedAudio, source: string, maxSeconds = this.options.recordSeconds ?? DEFAULT_RECORD_SECONDS): void {
+    this.recording = new AnimationRecord({ fps: this.model!.manifest.fps, rest: this.rest!, audio, source, maxSeconds });
     this.micAudio = [];
+    this.arkitMs.length = 0;
   }
 
   private requireRecording(): AnimationRecord {
@@ -411,7 +392,7 @@ export class FacePlayer extends EventTarget {
   }
 
   private arkitSolver(): ArkitSolver {
-    this.arkit ??= createArkitSolver(this.template!);
+    this.arkit ??= createArkitSolver(this.faceTemplate!);
     return this.arkit;
   }
 
@@ -419,53 +400,20 @@ export class FacePlayer extends EventTarget {
    * The played animation as binary glTF: the template's ARKit morph targets animated by the
    * solved weights, and the model's exact vertex animation (docs/export.md).
    */
-  async exportGltf(opts: { vertexAnimation?: boolean; arkit?: boolean } = {}): Promise<Blob> {
+  async exportGltf(opts: { vertexAnimation?: boolean; arkit?: boolean; textureUtils?: GltfExportInput['textureUtils'] } = {}): Promise<Blob> {
     const rec = this.requireRecording();
     try {
       const frames = rec.allFrames();
       const solver = opts.arkit === false ? undefined : this.arkitSolver();
       const glb = await exportAnimationGltf({
-        template: exportTemplateOf(this.template!), frames, fps: rec.fps,
+        template: exportTemplateOf(this.faceTemplate!), frames, fps: rec.fps,
         weights: solver ? rec.weights(solver) : undefined, names: solver?.names,
-        vertexAnimation: opts.vertexAnimation,
+        vertexAnimation: opts.vertexAnimation, textureUtils: opts.textureUtils,
       });
       return new Blob([glb], { type: 'model/gltf-binary' });
     } catch (e) {
       throw this.fail(e, 'export-failed', 'The glTF export failed');
     }
-  }
-
-  /**
-   * Plays the recorded animation again with its sound (the model does not run again) and
-   * records this face's canvas and the sound as a WebM video (files and the microphone: its
-   * sound is kept while it runs, up to `recordSeconds`). Whatever plays now is stopped first.
-   */
-  async recordWebM(): Promise<{ blob: Blob; mimeType: string }> {
-    const rec = this.requireRecording();
-    this.stop();
-    let replay: ReplaySession | undefined;
-    try {
-      replay = new ReplaySession(rec);
-      this.replay = replay;
-      this.renderer.animating = true;
-      const r = await recordWebM({
-        canvas: this.canvas, audioContext: replay.context, source: replay.output, durationSec: replay.duration,
-        startSound: () => replay!.start(0.05),
-      });
-      if (this.replay !== replay) throw new FacePolicyError('recording-unsupported', 'The recording was interrupted (the face was stopped or played something else).');
-      return { blob: r.blob, mimeType: r.mimeType };
-    } catch (e) {
-      throw this.fail(e, 'recording-unsupported', 'The video could not be recorded');
-    } finally {
-      if (replay && this.replay === replay) this.endReplay();
-    }
-  }
-
-  private endReplay(): void {
-    this.replay?.stop();
-    this.replay = undefined;
-    this.renderer.animating = false;
-    if (this.rest) this.renderer.setVertices(this.rest);
   }
 
   /** The played animation as a frames file (vertices and ARKit weights per frame; docs/export.md). */
@@ -480,6 +428,40 @@ export class FacePlayer extends EventTarget {
     } catch (e) {
       throw this.fail(e, 'export-failed', 'The frames export failed');
     }
+  }
+
+  /**
+   * Plays the recorded animation again with its sound (the model does not run again) and
+   * records this face's canvas and the sound as a WebM video (files and the microphone: its
+   * sound is kept while it runs, up to `recordSeconds`). Whatever plays now is stopped first.
+   * `fallback`: the browser could not record VP8/Opus WebM and `mimeType` is what it made instead.
+   */
+  async recordWebM(): Promise<{ blob: Blob; mimeType: string; fallback: boolean }> {
+    const rec = this.requireRecording();
+    this.stop();
+    let replay: ReplaySession | undefined;
+    try {
+      replay = new ReplaySession(rec);
+      this.replay = replay;
+      this.renderer.animating = true;
+      const r = await recordWebM({
+        canvas: this.canvas, audioContext: replay.context, source: replay.output, durationSec: replay.duration,
+        startSound: () => replay!.start(0.05),
+      });
+      if (this.replay !== replay) throw new FacePolicyError('recording-unsupported', 'The recording was interrupted (the face was stopped or played something else).');
+      return { blob: r.blob, mimeType: r.mimeType, fallback: r.fallback };
+    } catch (e) {
+      throw this.fail(e, 'recording-unsupported', 'The video could not be recorded');
+    } finally {
+      if (replay && this.replay === replay) this.endReplay();
+    }
+  }
+
+  private endReplay(): void {
+    this.replay?.stop();
+    this.replay = undefined;
+    this.renderer.animating = false;
+    if (this.rest) this.renderer.setVertices(this.rest);
   }
 
   private setSession(s: Session): void {
@@ -517,18 +499,28 @@ export class FacePlayer extends EventTarget {
     const s = this.session;
     if (!s || e.stream !== s.streamId) return;
     s.onFrames(e);
-    this.recording?.push(e.first, e.vertices);
     const size = this.rest!.length;
-    for (let k = 0; k < e.vertices.length / size; k++) this.pending.set(e.first + k, e.vertices.subarray(k * size, (k + 1) * size));
+    const count = e.vertices.length / size;
+    try {
+      this.recording?.push(e.first, e.vertices);
+    } catch (err) {
+      // Export is a side job: a gap in the record must not stop the face.
+      console.warn(`Export disabled for this playback: ${(err as Error).message}`);
+      this.recording = undefined;
+    }
+    for (let k = 0; k < count; k++) this.pending.set(e.first + k, e.vertices.subarray(k * size, (k + 1) * size));
+    this.fire('step', { first: e.first, frames: count, stepMs: e.stepMs, realTimeFactor: e.realTimeFactor });
     if (this.finishing) this.emitFrames(Infinity);
   }
 
   /** Draws the current display frame and fires `frame` for every model frame now due. */
   private drawFrame(): void {
-    if (this.replay) return void this.renderer.setVertices(this.replay.sample());
+    const now = this.finishing ? undefined : this.now();
+    if (!now) return;
+    this.renderer.setVertices(now.vertices);
+    this.onDraw?.(now.vertices);
     const s = this.session;
-    if (!s || this.finishing) return;
-    this.renderer.setVertices(s.sample());
+    if (!s || this.replay) return;
     const clock = s instanceof FileSession ? s.audibleTime() : performance.now() / 1000;
     this.emitFrames(Math.floor(s.timeline.position(clock)));
   }
@@ -542,38 +534,16 @@ export class FacePlayer extends EventTarget {
       if (!vertices) break;
       this.pending.delete(index);
       this.nextFrame++;
-      let arkitWeights: Float32Array | undefined;
-      if (this.options.arkit) {
-        // Warm-started from the previous frame: fewer sweeps, the same optimum.
-        arkitWeights = solveArkitWeights(this.arkitSolver(), vertices, this.lastWeights);
-        this.lastWeights = arkitWeights;
-      }
-      this.fire('frame', { index, time: index / fps, vertices, arkitWeights });
+      this.fire('frame', { index, time: index / fps, vertices, arkitWeights: this.options.arkit ? this.solveArkit(vertices) : undefined });
     }
   }
 
-  private applyCamera(template: FaceTemplate): void {
-    const c = this.options.camera ?? {};
-    const cam = this.renderer.camera;
-    template.scene.updateMatrixWorld(true);
-    const box = new THREE.Box3().setFromObject(template.driven);
-    const center = box.getCenter(new THREE.Vector3());
-    const radius = Math.max(...box.getSize(new THREE.Vector3()).toArray()) * 0.5;
-    const fov = c.fov ?? 30;
-    // The same framing as the demo: the head fills the view at distance 1.
-    const dist = (radius / Math.sin(THREE.MathUtils.degToRad(fov / 2))) * 0.95 * 1.018 * (c.distance ?? 1);
-    const yaw = THREE.MathUtils.degToRad(c.yaw ?? 10.2), pitch = THREE.MathUtils.degToRad(c.pitch ?? 3.4);
-    cam.fov = fov;
-    cam.near = dist / 100;
-    cam.far = dist * 100;
-    cam.position.set(
-      center.x + dist * Math.sin(yaw) * Math.cos(pitch),
-      center.y + dist * Math.sin(pitch),
-      center.z + dist * Math.cos(yaw) * Math.cos(pitch),
-    );
-    cam.lookAt(center);
-    cam.updateProjectionMatrix();
-    this.renderer.setVertices(this.renderer.currentVertices()); // redraw
+  /** Warm-started from the previous frame: fewer sweeps, the same optimum. */
+  private solveArkit(vertices: Float32Array): Float32Array {
+    const t0 = performance.now();
+    this.lastWeights = solveArkitWeights(this.arkitSolver(), vertices, this.lastWeights);
+    if (this.arkitMs.length < 100_000) this.arkitMs.push(performance.now() - t0);
+    return this.lastWeights;
   }
 
   private releaseModel(): void {

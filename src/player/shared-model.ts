@@ -1,7 +1,7 @@
-import { FacePolicyError } from '../errors';
-import { InferenceClient } from '../inference/client';
-import { loadModel, type LoadedModel, type LoadProgress } from '../model/loader';
-import type { BackendPreference } from '../../workers/protocol';
+import { FacePolicyError } from '../core/errors';
+import type { BackendPreference } from '../core/protocol';
+import { InferenceClient } from './inference-client';
+import { loadModel, type LoadedModel, type LoadProgress } from './model-loader';
 
 export interface ModelRequest {
   /** Absolute URL of the model folder (the one holding manifest.json). */
@@ -9,8 +9,8 @@ export interface ModelRequest {
   backend: BackendPreference;
   /** WASM threads; 0 = choose. */
   threads: number;
-  /** Absolute URL of the library's runtime files (ort/, basis/). */
-  assetsBase: string;
+  /** URL prefix of onnxruntime-web's .mjs/.wasm files; undefined: next to the worker (bundled). */
+  wasmPaths?: string;
 }
 
 interface Entry {
@@ -27,7 +27,7 @@ interface Entry {
  */
 const entries = new Map<string, Entry>();
 
-const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.assetsBase]);
+const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.wasmPaths]);
 
 export class SharedModel {
   private released = false;
@@ -70,7 +70,7 @@ export class SharedModel {
       e.client = e.model.then((model) => InferenceClient.create(model, rest, {
         backend: this.request.backend,
         threads: this.request.threads,
-        wasmPaths: new URL('ort/', this.request.assetsBase).href,
+        wasmPaths: this.request.wasmPaths,
       }));
       e.client.catch(() => { if (entries.get(this.key) === e) entries.delete(this.key); });
     }

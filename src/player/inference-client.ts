@@ -1,16 +1,10 @@
-import { FacePolicyError, type FacePolicyErrorCode } from '../errors';
-import type { LoadedModel } from '../model/loader';
-import type { BackendInfo, BackendPreference, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../../workers/protocol';
+import { FacePolicyError, type FacePolicyErrorCode } from '../core/errors';
+import type { BackendInfo, BackendPreference, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../core/protocol';
+// The one import of workers/ from src/: the worker bundle's entry point.
 import InferenceWorker from '../../workers/inference.worker.ts?worker';
+import type { LoadedModel } from './model-loader';
 
-export interface FramesEvent {
-  stream: number;
-  first: number;
-  vertices: Float32Array;
-  nextSamplesNeeded: number;
-  stepMs: number;
-  realTimeFactor: number;
-}
+export type FramesEvent = Extract<FromWorker, { type: 'frames' }>;
 
 export interface InferenceEvents {
   frames?: (e: FramesEvent) => void;
@@ -21,8 +15,8 @@ export interface InferenceEvents {
 
 /**
  * The page's handle on the inference worker: one model, any number of streams (their steps take
- * turns in the worker). This is the API the demo and the embedding build on; it knows nothing
- * about audio devices or rendering.
+ * turns in the worker). The face player builds on it; it knows nothing about audio devices or
+ * rendering.
  */
 export class InferenceClient {
   private worker: Worker;

@@ -1,11 +1,11 @@
-import { FacePolicyError } from '../errors';
-import type { GoldenStream } from '../../workers/protocol';
-import { fetchBinary, verifySha256, type LoadedModel } from './loader';
+import { FacePolicyError } from '../core/errors';
+import type { GoldenStream } from '../core/protocol';
+import { fetchBinary, verifySha256, type LoadedModel } from './model-loader';
 
 interface GoldenIndex {
   tensors: Record<string, { file: string; dtype: string; shape: number[] }>;
   stream: {
-    audio: string; n_frames: number; ddim_steps: number; noise_scale?: number; frames: string; steps: { noise: string }[];
+    audio: string; n_frames: number; ddim_steps: number; initial_noise_scale?: number; noise_scale?: number; frames: string; steps: { noise: string }[];
   };
   tolerance: { stream_frames_m: number };
 }
@@ -37,7 +37,7 @@ export async function loadGoldenStream(model: LoadedModel): Promise<GoldenStream
     nFrames: s.n_frames,
     ddimSteps: s.ddim_steps,
     // Golden runs made before the manifest carried a noise scale used the unscaled prior.
-    noiseScale: s.noise_scale ?? 1,
+    initialNoiseScale: s.initial_noise_scale ?? s.noise_scale ?? 1,
     tolerance: index.tolerance.stream_frames_m,
   };
 }

@@ -1,4 +1,5 @@
-import type { Manifest } from '../model/manifest';
+import type { Manifest } from './manifest';
+import { StreamWindows } from './windows';
 import { accumulate, maxScaledNorm, type ActionParams } from './actions';
 import { ddimStep } from './ddim';
 
@@ -31,7 +32,7 @@ export type NoiseSource = (stepIndex: number, length: number) => Float32Array;
 /**
  * The streaming policy loop of training/facepolicy/policy/stream.py, step for step:
  * frame n is the face at n / fps; x^0 and the history before it are the template; the step at
- * current frame c reads audio [floor((c - N_obs + 1) sr / fps + 0.5) - audio_left, + W),
+ * current frame c reads audio [audioWindowStart(c), + W) (core/windows.ts),
  * observes x^{c-N_obs+1} .. x^c, denoises H actions with K DDIM steps, executes the N_act actions
  * starting at index N_obs - 1 and emits x^{c+1} .. x^{c+N_act}.
  *
@@ -39,14 +40,12 @@ export type NoiseSource = (stepIndex: number, length: number) => Float32Array;
  * (WebGPU lost) swaps `graphs` and carries on from the same history.
  */
 export class PolicyStream {
-  readonly fps: number;
-  readonly sampleRate: number;
+  readonly windows: StreamWindows;
   readonly nObs: number;
   readonly nAct: number;
   readonly horizon: number;
   readonly audioWindow: number;
   readonly frameSize: number;
-  private readonly audioLeft: number;
   private readonly template: Float32Array;
   private readonly alphasCumprod: number[];
   private readonly finalAlphaCumprod: number;
@@ -61,7 +60,7 @@ export class PolicyStream {
   clampedActions = 0;
   ddimSteps: number;
   /** Standard deviation of the starting sample of each step's DDIM run. */
-  noiseScale: number;
+  initialNoiseScale: number;
 
   constructor(
     manifest: Manifest,
@@ -69,14 +68,8 @@ export class PolicyStream {
     public graphs: PolicyGraphs,
     private readonly noise: NoiseSource = gaussianNoise(1),
   ) {
-    const w = manifest.windows;
-    this.fps = manifest.fps;
-    this.sampleRate = manifest.sample_rate;
-    this.nObs = w.n_obs;
-    this.nAct = w.n_act;
-    this.horizon = w.horizon;
-    this.audioLeft = w.audio_left;
-    this.audioWindow = w.audio_window;
+    this.windows = new StreamWindows(manifest);
+    ({ n_obs: this.nObs, n_act: this.nAct, horizon: this.horizon, audio_window: this.audioWindow } = manifest.windows);
     this.frameSize = manifest.vertex_count * 3;
     if (template.length !== this.frameSize) {
       throw new Error(`template has ${template.length / 3} vertices, the manifest says ${manifest.vertex_count}`);
@@ -85,27 +78,12 @@ export class PolicyStream {
     this.alphasCumprod = manifest.scheduler.alphas_cumprod;
     this.finalAlphaCumprod = manifest.scheduler.final_alphas_cumprod;
     this.timestepTable = manifest.scheduler.timesteps;
-    this.ddimSteps = manifest.scheduler.default_steps;
-    this.noiseScale = manifest.scheduler.initial_noise_scale ?? 1;
+    this.ddimSteps = manifest.scheduler.ddim_steps;
+    this.initialNoiseScale = manifest.scheduler.initial_noise_scale ?? 1;
     this.action = manifest.actions;
     this.maxNorm = maxScaledNorm(manifest.actions.beta);
     this.history = new Float32Array(this.nObs * this.frameSize);
     for (let k = 0; k < this.nObs; k++) this.history.set(template, k * this.frameSize);
-  }
-
-  /** First input sample of the step at frame c (may be negative: zeros before the input). */
-  audioWindowStart(c = this.c): number {
-    return Math.floor(((c - (this.nObs - 1)) * this.sampleRate) / this.fps + 0.5) - this.audioLeft;
-  }
-
-  /** Input samples that must exist before the step at frame c can run. */
-  samplesNeeded(c = this.c): number {
-    return this.audioWindowStart(c) + this.audioWindow;
-  }
-
-  /** Frames x^0 .. x^{T-1} that an input of n samples animates. */
-  framesForSamples(n: number): number {
-    return Math.max(1, Math.ceil((n * this.fps) / this.sampleRate - 1e-9));
   }
 
   /** The newest state x^c. */
@@ -124,7 +102,7 @@ export class PolicyStream {
     const observation = await this.graphs.observe(this.history, features);
     const noise = this.noise(this.stepIndex, this.horizon * this.frameSize);
     let sample: Float32Array = new Float32Array(noise);
-    if (this.noiseScale !== 1) for (let i = 0; i < sample.length; i++) sample[i] *= this.noiseScale;
+    if (this.initialNoiseScale !== 1) for (let i = 0; i < sample.length; i++) sample[i] *= this.initialNoiseScale;
     for (let i = 0; i < timesteps.length; i++) {
       const tPrev = i + 1 < timesteps.length ? timesteps[i + 1] : -1;
       const epsHat = await this.graphs.predictNoise(sample, timesteps[i], observation);
@@ -136,7 +114,7 @@ export class PolicyStream {
     const frames = accumulate(this.current, executed, this.template, this.action);
     if (record) {
       record({
-        c: this.c, audioWindowStart: this.audioWindowStart(), audioWindow: window, audioFeatures: features,
+        c: this.c, audioWindowStart: this.windows.audioWindowStart(this.c), audioWindow: window, audioFeatures: features,
         states: this.history.slice(), observation, noise, actions: sample, frames,
       });
     }

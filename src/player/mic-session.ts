@@ -1,7 +1,7 @@
 import { Microphone } from '../audio/microphone';
+import type { Manifest } from '../core/manifest';
 import { FrameTimeline } from '../face/timeline';
-import type { FramesEvent, InferenceClient } from '../inference/client';
-import type { Manifest } from '../model/manifest';
+import type { FramesEvent, InferenceClient } from './inference-client';
 
 export interface MicStatus {
   /** Seconds from capturing a sound to showing the face for it. */
@@ -19,7 +19,7 @@ export interface MicStatus {
 export class MicSession {
   readonly timeline: FrameTimeline;
   private mic?: Microphone;
-  private readonly stream: number;
+  readonly streamId: number;
   private captureStart = -1; // page clock (s) at which sample 0 was captured
   private captured = 0;
   private processed = 0;
@@ -35,7 +35,7 @@ export class MicSession {
     private readonly onAudio?: (samples: Float32Array) => void,
   ) {
     this.timeline = new FrameTimeline(manifest.fps, template.length, Infinity, template);
-    this.stream = client.start(ddimSteps);
+    this.streamId = client.start(ddimSteps);
   }
 
   /** `onAudio` sees every captured batch (model rate) before it goes to the worker, e.g. to keep it. */
@@ -47,14 +47,10 @@ export class MicSession {
     try {
       session.mic = await Microphone.open(manifest.sample_rate, (samples) => session.onSamples(samples));
     } catch (e) {
-      client.stop(session.stream);
+      client.stop(session.streamId);
       throw e;
     }
     return session;
-  }
-
-  get streamId(): number {
-    return this.stream;
   }
 
   get deviceLabel(): string {
@@ -73,7 +69,7 @@ export class MicSession {
     // The batch just delivered ends now; its first sample was captured a batch earlier.
     if (this.captureStart < 0) this.captureStart = now - samples.length / this.manifest.sample_rate;
     this.onAudio?.(samples);
-    this.client.pushAudio(this.stream, samples);
+    this.client.pushAudio(this.streamId, samples);
   }
 
   onFrames(e: FramesEvent): void {
@@ -98,7 +94,7 @@ export class MicSession {
   async stop(): Promise<void> {
     if (this.stopped) return;
     this.stopped = true;
-    this.client.stop(this.stream);
+    this.client.stop(this.streamId);
     await this.mic?.stop();
   }
 }

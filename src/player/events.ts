@@ -1,0 +1,95 @@
+import type { FacePolicyErrorCode } from '../core/errors';
+import type { BackendInfo, BackendPreference } from '../core/protocol';
+import type { CameraOptions } from '../face/FaceRenderer';
+import type { FileSessionStatus } from './file-session';
+import type { MicStatus } from './mic-session';
+import type { LoadProgress } from './model-loader';
+
+export interface FaceOptions {
+  /** URL of a model folder (the one holding manifest.json), relative to the page. */
+  model?: string;
+  /** URL of the library's runtime files (ort/, basis/); default: the folder the library was loaded from. */
+  assetsBase?: string;
+  /**
+   * @internal The page's own build bundles onnxruntime-web's files with the worker (the demo), so
+   * there is no ort/ folder under `assetsBase`.
+   */
+  bundledOrt?: boolean;
+  /** DDIM steps per policy step (default: the model's own default). */
+  ddimSteps?: number;
+  backend?: BackendPreference;
+  /** WASM threads (0 = choose; more than 1 needs a cross-origin isolated page). */
+  threads?: number;
+  /** Background colour (any CSS colour three.js parses). */
+  background?: string;
+  /**
+   * "plain" leaves out the template's KTX2 (Basis) textures and draws it in a clay colour. Needed
+   * under a Content-Security-Policy without 'unsafe-eval': three.js's Basis transcoder compiles
+   * code at run time. Default "all".
+   */
+  textures?: 'all' | 'plain';
+  camera?: CameraOptions;
+  /** Solve the template's ARKit blendshape weights for every frame (in the `frame` event). */
+  arkit?: boolean;
+  /** Seconds of animation kept for export (default 120 for files, 30 for the microphone; a minute of the default head is 58 MB). */
+  recordSeconds?: number;
+}
+
+export interface FrameDetail {
+  /** Model frame index (frame 0 is the rest pose); its time is index / fps. */
+  index: number;
+  /** Seconds into the audio. */
+  time: number;
+  /** The driven mesh's vertices (vertexCount * 3, its local space). Do not modify. */
+  vertices: Float32Array;
+  /** 52 weights in 0..1, named by `FacePlayer.arkitNames`, when the `arkit` option is on. */
+  arkitWeights?: Float32Array;
+}
+
+export interface ReadyDetail {
+  backend: BackendInfo;
+  model: string;
+  vertexCount: number;
+  fps: number;
+}
+
+export interface EndDetail {
+  reason: 'ended' | 'stopped';
+  /** Frames recorded (frame 0, the rest pose, included). */
+  frames: number;
+  /** Times a file's playback paused because the model fell behind (0 on a fast enough machine). */
+  stalls: number;
+}
+
+export interface ErrorDetail {
+  code: FacePolicyErrorCode;
+  message: string;
+}
+
+/** One policy step's frames arrived from the worker (before they are due on screen). */
+export interface StepDetail {
+  /** Index of the step's first frame, and how many it brought. */
+  first: number;
+  frames: number;
+  /** Wall time of the step in the worker, and that over the audio time it animates. */
+  stepMs: number;
+  realTimeFactor: number;
+}
+
+/** How the playing source is doing: a file's playback state, or the microphone's delay. */
+export type StatusDetail = ({ source: 'file' } & FileSessionStatus) | ({ source: 'mic'; device: string } & MicStatus);
+
+/** Events a face fires (on the element, or on the FacePlayer of `createFace`). */
+export interface FaceEventMap {
+  progress: CustomEvent<LoadProgress>;
+  ready: CustomEvent<ReadyDetail>;
+  backend: CustomEvent<BackendInfo>;
+  frame: CustomEvent<FrameDetail>;
+  step: CustomEvent<StepDetail>;
+  status: CustomEvent<StatusDetail>;
+  error: CustomEvent<ErrorDetail>;
+  end: CustomEvent<EndDetail>;
+}
+
+/** Audio handed over already decoded. */
+export type AudioInput = AudioBuffer | { sampleRate: number; channels: Float32Array[] } | { sampleRate: number; samples: Float32Array };
