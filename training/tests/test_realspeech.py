@@ -306,3 +306,41 @@ def test_interrupted_runs_leave_nothing_half_written_and_resume(tmp_path, monkey
     with pytest.raises(RuntimeError, match="interrupted"):
         rbuild.build(out, [source], cache, aligner="project", log=lambda m: None)
     assert not out.exists()
+
+
+def test_missing_tools_and_sources_are_clear_errors(tmp_path, monkeypatch):
+    from facepolicy.realspeech import fetch as rfetch
+    from facepolicy.realspeech import phones as rphones
+
+    monkeypatch.setattr(rfetch.shutil, "which", lambda name: None)
+    with pytest.raises(rfetch.ToolMissing, match="Debian package ffmpeg"):
+        rfetch.require_tool("ffmpeg")
+    with pytest.raises(rfetch.ToolMissing, match="apt-get"):  # nothing cached: the download needs apt-get
+        rfetch.fetch(rsources.SOURCES["festvox-ru"], tmp_path)
+    monkeypatch.setattr(rphones.shutil, "which", lambda name: None)
+    with pytest.raises(rphones.PhonemizerUnavailable, match="espeak-ng"):
+        rphones.espeak_program()
+    with pytest.raises(FileNotFoundError, match="realspeech convert"):
+        ralign.align_sources([rsources.SOURCES["festvox-ru"]], tmp_path)
+
+
+def test_failed_alignments_are_kept_and_retried_on_request(tmp_path):
+    cache = tmp_path / "cache"
+    source, root = _fake_festvox(cache, n=2)
+    recs = rconvert.convert_source(source, root, cache, log=lambda m: None)
+
+    def failing(audio, sr, text, language):
+        raise RuntimeError("no luck")
+
+    al = ralign.align_source(source, cache, "project", recs, failing, log=lambda m: None)
+    assert set(al["failed"]) == {"ru_0001", "ru_0002"} and "no luck" in al["failed"]["ru_0001"]
+    stub = _StubAligner()
+    assert ralign.align_source(source, cache, "project", recs, stub, log=lambda m: None)["failed"] and stub.calls == 0
+    al = ralign.align_source(source, cache, "project", recs, stub, log=lambda m: None, retry_failed=True)
+    assert stub.calls == 2 and not al["failed"] and set(al["phones"]) == {"ru_0001", "ru_0002"}
+
+
+def test_arpabet_for_words_the_dictionary_lacks():
+    assert ralign.arpabet_of(["ʌ", "n", "m", "j", "uː", "t"]) == ["AH", "N", "M", "Y", "UW", "T"]
+    assert ralign.arpabet_of(["k", "ɑːɹ"]) == ["K", "AA", "R"]  # r-coloured vowel split
+    assert ralign.arpabet_of(["ʁ"]) is None

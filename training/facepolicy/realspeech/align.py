@@ -82,14 +82,64 @@ def project_aligner_available() -> bool:
     return Path(DEFAULT_CHECKPOINT).is_file()
 
 
+# espeak-ng's English IPA -> the ARPAbet of pocketsphinx's en-us model, for words its dictionary lacks.
+IPA_TO_ARPABET = {
+    "ɐ": "AH", "ə": "AH", "ʌ": "AH", "æ": "AE", "a": "AE", "ɑ": "AA", "ɑː": "AA", "ɒ": "AA", "ɔ": "AO", "ɔː": "AO",
+    "ɛ": "EH", "e": "EH", "ɪ": "IH", "ᵻ": "IH", "i": "IY", "iː": "IY", "ʊ": "UH", "u": "UW", "uː": "UW",
+    "ɚ": "ER", "ɜ": "ER", "ɜː": "ER", "eɪ": "EY", "aɪ": "AY", "ɔɪ": "OY", "aʊ": "AW", "oʊ": "OW", "əʊ": "OW", "o": "OW",
+    "p": "P", "b": "B", "t": "T", "d": "D", "k": "K", "ɡ": "G", "g": "G", "ɾ": "T", "ʔ": "T", "tʃ": "CH", "dʒ": "JH",
+    "f": "F", "v": "V", "θ": "TH", "ð": "DH", "s": "S", "z": "Z", "ʃ": "SH", "ʒ": "ZH", "h": "HH", "m": "M",
+    "n": "N", "n̩": "N", "ŋ": "NG", "l": "L", "l̩": "L", "ɹ": "R", "r": "R", "j": "Y", "w": "W",
+}
+
+
+def arpabet_of(phones: list[str]) -> list[str] | None:
+    """espeak-ng IPA phones of one word -> ARPAbet; r-coloured vowels ('ɑːɹ', 'ɪə') split into
+    their parts. None if a phone has no ARPAbet counterpart."""
+    out = []
+    for p in phones:
+        if p in IPA_TO_ARPABET:
+            out.append(IPA_TO_ARPABET[p])
+            continue
+        parts, rest = [], p
+        while rest:
+            for n in (2, 1):
+                if rest[:n] in IPA_TO_ARPABET:
+                    parts.append(IPA_TO_ARPABET[rest[:n]])
+                    rest = rest[n:]
+                    break
+            else:
+                return None
+        out.extend(parts)
+    return out or None
+
+
 class _Pocketsphinx:
     def __init__(self):
         from ..speech.align import Aligner
 
         self.aligner = Aligner()
+        self.added: dict[str, str] = {}
+
+    def _add_unknown_words(self, text: str, language: str) -> None:
+        """Words pocketsphinx's dictionary lacks ('unmute', 'Waldo's') get espeak-ng's pronunciation."""
+        from ..speech.align import words_for_alignment
+        from .phones import transcript_phones
+
+        d = self.aligner.decoder
+        for w in words_for_alignment(text):
+            if d.lookup_word(w) is not None:
+                continue
+            phones = [p for p in transcript_phones(w, language if is_english(language) else "en-us") if p]
+            arpa = arpabet_of(phones)
+            if arpa:
+                d.add_word(w, " ".join(arpa), True)
+                self.added[w] = " ".join(arpa)
 
     def __call__(self, audio: np.ndarray, sr: int, text: str, language: str):
-        return self.aligner.align(audio, sr, english_words(text))
+        words = english_words(text)
+        self._add_unknown_words(words, language)
+        return self.aligner.align(audio, sr, words)
 
 
 class _Project:
@@ -127,11 +177,16 @@ def _read_partial(path: Path) -> dict[str, dict]:
     return done
 
 
-def align_source(source: Source, cache: Path, aligner: str, records: list[dict], align_fn, log=print) -> dict:
-    """Align every record of `source` (those in `records`) with `align_fn`; cached per source."""
+def align_source(source: Source, cache: Path, aligner: str, records: list[dict], align_fn, log=print,
+                 retry_failed: bool = False) -> dict:
+    """Align every record of `source` (those in `records`) with `align_fn`; cached per source.
+    Failures are kept (with their reason) and tried again only with `retry_failed`."""
     final = aligned_path(cache, aligner, source)
     done = load_alignments(cache, aligner, source)
-    if done is not None and set(done["phones"]) | set(done["failed"]) >= {r["id"] for r in records}:
+    wanted = {r["id"] for r in records}
+    if done is not None and retry_failed and set(done["failed"]) & wanted:
+        done = {**done, "failed": {k: v for k, v in done["failed"].items() if k not in wanted}}
+    if done is not None and set(done["phones"]) | set(done["failed"]) >= wanted:
         log(f"realspeech: {source.name}: aligned with {aligner} already ({len(done['phones'])} utterances)")
         return done
     partial = final.with_name(final.name.replace(".json", ".jsonl.partial"))
@@ -141,6 +196,8 @@ def align_source(source: Source, cache: Path, aligner: str, records: list[dict],
         rows.update({i: {"id": i, "phones": p} for i, p in done["phones"].items()})
         rows.update({i: {"id": i, "error": e} for i, e in done["failed"].items()})
     rows.update(_read_partial(partial))
+    if retry_failed:
+        rows = {k: r for k, r in rows.items() if "error" not in r or k not in wanted}
     # Rewrite the partial file without a cut-off last line before appending to it.
     write_text_atomic(partial, "".join(json.dumps(r, ensure_ascii=False) + "\n" for r in rows.values()))
     folder = converted_dir(source, cache)
@@ -171,7 +228,7 @@ def align_source(source: Source, cache: Path, aligner: str, records: list[dict],
 
 
 def align_sources(sources: list[Source], cache: Path, choice: str = "auto", languages: set[str] | None = None,
-                  log=print) -> dict[str, dict]:
+                  log=print, retry_failed: bool = False) -> dict[str, dict]:
     """Align every converted source's utterances in the languages an aligner exists for."""
     project = project_aligner_available()
     fns: dict[str, object] = {}
@@ -193,7 +250,7 @@ def align_sources(sources: list[Source], cache: Path, choice: str = "auto", lang
         for a, recs in by_aligner.items():
             if a not in fns:
                 fns[a] = _Pocketsphinx() if a == "pocketsphinx" else _Project()
-            results[(source.name, a)] = align_source(source, cache, a, recs, fns[a], log)
+            results[(source.name, a)] = align_source(source, cache, a, recs, fns[a], log, retry_failed)
     if skipped:
         log("realspeech: not aligned (no aligner for the language yet: the project aligner, facepolicy.aligner, "
             "is missing or --aligner pocketsphinx): " + ", ".join(f"{k} {v}" for k, v in sorted(skipped.items())))

@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--aligner", choices=["auto", "pocketsphinx", "project"], default="auto",
                         help="auto: pocketsphinx for English, the project's aligner (facepolicy.aligner) for other "
                              "languages where it exists; pocketsphinx: English only; project: every language")
+    parser.add_argument("--retry-failed", action="store_true", help="align again the utterances whose alignment failed before")
     parser.add_argument("--languages", default=None, help="align/build only these languages (espeak-ng codes, comma-separated)")
     parser.add_argument("--hold-out-languages", default=None,
                         help="languages kept out of training entirely (default: it,bg)")
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         if step in ("align", "all"):
             from .align import align_sources
 
-            align_sources(sources, cache, args.aligner, languages, log=log)
+            align_sources(sources, cache, args.aligner, languages, log=log, retry_failed=args.retry_failed)
         if step in ("build", "all"):
             from .build import build
 
