@@ -3,7 +3,7 @@ import { FacePolicyError } from '../core/errors';
 import { ARKIT_BLENDSHAPES } from '../face/arkit-solve';
 import { frameCamera } from '../face/FaceRenderer';
 import { parseGltf } from '../face/template';
-import { defaultAssetsBase } from './assets';
+import { defaultAssetsBase } from '../player/assets';
 
 export interface ArkitAvatarOptions {
   /** URL of the library's runtime files (basis/ for KTX2 textures); default: next to the library. */

@@ -10,7 +10,7 @@ import type { FaceTemplate } from '../face/template';
 import { encodeFramesFile } from '../export/frames-file';
 import { exportAnimationGltf, exportTemplateOf, type GltfExportInput } from '../export/gltf-export';
 import { recordWebM } from '../export/webm-recorder';
-import { defaultAssetsBase } from '../embed/assets';
+import { defaultAssetsBase } from './assets';
 import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from './animation-record';
 import type { AudioInput, EndDetail, FaceEventMap, FaceOptions } from './events';
 import { FileSession } from './file-session';

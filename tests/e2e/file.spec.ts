@@ -92,3 +92,41 @@ test('a ten-minute file streams through the model step by step', async ({ page }
   await page.locator('#stop').click();
   await expect.poll(async () => (await hook(page)).state).toBe('idle');
 });
+
+test('twenty quick drops: the last one plays, every earlier one is stopped and released', async ({ page }) => {
+  // Counts the page's AudioContexts that are not closed (file playback makes one per session).
+  await page.addInitScript(() => {
+    const open = new Set<AudioContext>();
+    (window as any).__openContexts = open;
+    window.AudioContext = class extends AudioContext {
+      constructor(opts?: AudioContextOptions) {
+        super(opts);
+        open.add(this);
+        this.addEventListener('statechange', () => { if (this.state === 'closed') open.delete(this); });
+      }
+    };
+  });
+  await page.goto('/');
+  await waitReady(page);
+  // 19 drops of one file, then another, in one task: no decode finishes before the last drop.
+  const files = { long: [...readFileSync(fixture('silence_then_speech.wav'))], last: [...readFileSync(fixture('speech_22k.wav'))] };
+  await page.evaluate(({ long, last }) => {
+    const drop = (bytes: number[], name: string) => {
+      const dataTransfer = new DataTransfer();
+      dataTransfer.items.add(new File([new Uint8Array(bytes)], name));
+      document.querySelector('#drop')!.dispatchEvent(new DragEvent('drop', { dataTransfer, bubbles: true, cancelable: true }));
+    };
+    for (let k = 0; k < 19; k++) drop(long, 'silence_then_speech.wav');
+    drop(last, 'speech_22k.wav');
+  }, files);
+  await expect(page.locator('#source')).toContainText('speech_22k.wav ·');
+  await page.waitForFunction(() => (window as any).__facepolicy.state === 'playing', null, { timeout: 60_000 });
+  await page.waitForTimeout(1000);
+  expect(await page.evaluate(() => (window as any).__openContexts.size)).toBe(1);
+  const h = await hook(page);
+  expect(h.error).toBeNull();
+  expect(h.decoded!.seconds).toBeCloseTo(5.74, 2); // speech_22k.wav, not the other file
+  await page.waitForFunction(() => (window as any).__facepolicy.state === 'ended', null, { timeout: 60_000 });
+  await page.waitForTimeout(500);
+  expect(await page.evaluate(() => (window as any).__openContexts.size)).toBe(0);
+});

@@ -46,6 +46,10 @@ const g = await import('./g');
     expect(outside('workers/', ['workers/', 'src/core/'])).toEqual([]);
     expect(edges.filter(([from, to]) => from.startsWith('src/') && to.startsWith('workers/')).map(([from, to]) => `${from} -> ${to}`))
       .toEqual(['src/player/inference-client.ts -> workers/inference.worker.ts']);
+    // Lower layers never reach up: audio, face and export know nothing of the runtime or the pages.
+    for (const low of ['src/audio/', 'src/face/', 'src/export/']) expect(outside(low, ['src/core/', 'src/audio/', 'src/face/', 'src/export/'])).toEqual([]);
+    expect(outside('src/player/', ['src/core/', 'src/audio/', 'src/face/', 'src/export/', 'src/player/', 'workers/inference.worker.ts'])).toEqual([]);
+    expect(outside('src/embed/', ['src/core/', 'src/face/', 'src/player/', 'src/embed/'])).toEqual([]);
     // No packages either (three, onnxruntime-web); that it needs no DOM, tsconfig.core.json checks.
     const packages = [...readSources(ROOT, ['src/core'])].flatMap(([f, s]) => specifiers(s).filter((x) => !x.startsWith('.')).map((x) => `${f}: ${x}`));
     expect(packages).toEqual([]);
