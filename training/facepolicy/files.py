@@ -1,9 +1,13 @@
-"""Writing result files atomically: a reader never sees a half-written one."""
+"""Result files: written atomically (a reader never sees a half-written one), and their names."""
 from __future__ import annotations
 
 import json
 import os
 from pathlib import Path
+
+# What `facepolicy train` writes beside its checkpoints; `facepolicy export` embeds it as the
+# manifest's `training` block.
+TRAINING_INFO = "training-info.json"
 
 
 def write_json_atomic(path: str | Path, data) -> Path:

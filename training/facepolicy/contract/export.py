@@ -18,13 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import TRAINING_INFO
 from .golden import GOLDEN_STREAM_SECONDS, write_golden
 from .graphs import OPSET, export_graphs, graph_specs
 from .manifest import build_manifest
-
-# What train writes beside its checkpoints (training.train.TRAINING_INFO); export embeds it as the
-# manifest's `training` block.
-TRAINING_INFO = "training-info.json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from .graphs import graph_specs
-from .manifest import Contract
-from .runtimes import OnnxRuntime
+from .runtimes import OnnxRuntime, TorchRuntime
 from .stream import run_stream
 from .windows import audio_window_start
 
 GOLDEN_STREAM_SECONDS = 0.75  # 23 frames: x^0 plus 3 policy steps of 8 frames (the last one cut)
+# What each policy step of the golden run stores (its emitted frames are slices of stream/frames).
+STEP_TENSORS = ("audio_window", "audio_features", "states", "observation", "noise", "actions")
 
 
 def synthetic_speechlike(cfg, seconds: float, seed: int) -> np.ndarray:
@@ -55,54 +56,35 @@ class GoldenWriter:
 def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> dict:
     """Per-graph single calls (PyTorch outputs) and a multi-step streaming run through the
     exported ONNX graphs with every noise tensor stored."""
-    import torch
-
     cfg = model.cfg
     rng = np.random.default_rng(seed)
     g = GoldenWriter(folder / "golden")
     clip = audio if audio is not None else synthetic_speechlike(cfg, GOLDEN_STREAM_SECONDS, seed)
 
-    # Single calls.
+    # Single calls of the PyTorch model.
     window = np.zeros(cfg.audio_window, np.float32)
     window[: min(len(clip), cfg.audio_window)] = clip[: cfg.audio_window]
     tmpl = model.template.numpy()
     states = (tmpl[None] + rng.standard_normal((cfg.n_obs, cfg.vertex_count, 3)).astype(np.float32) * 0.002).astype(np.float32)
     noisy = rng.standard_normal((cfg.horizon, cfg.action_channels)).astype(np.float32)
     timestep = np.array([cfg.train_timesteps // 2], np.int64)
-    with torch.no_grad():
-        feats = model.encode_audio(torch.from_numpy(window[None])).numpy()
-        obs = model.observe(torch.from_numpy(states[None]), torch.from_numpy(feats)).numpy()
-        eps = model.predict_noise(torch.from_numpy(noisy[None]), torch.from_numpy(timestep), torch.from_numpy(obs)).numpy()
-    cases = {
-        "audio_encoder": {"inputs": {"audio": g.add("audio_encoder/audio", window[None])},
-                          "outputs": {"audio_features": g.add("audio_encoder/audio_features", feats)}},
-        "perception": {"inputs": {"states": g.add("perception/states", states[None]),
-                                  "audio_features": g.add("perception/audio_features", feats)},
-                       "outputs": {"observation": g.add("perception/observation", obs)}},
-        "denoiser": {"inputs": {"noisy_actions": g.add("denoiser/noisy_actions", noisy[None]),
-                                "timestep": g.add("denoiser/timestep", timestep),
-                                "observation": g.add("denoiser/observation", obs)},
-                     "outputs": {"noise": g.add("denoiser/noise", eps)}},
-    }
+    torch_rt = TorchRuntime(model)
+    feats = torch_rt.encode_audio(window)[None]
+    obs = torch_rt.observe(states, feats[0])[None]
+    eps = torch_rt.predict_noise(noisy, int(timestep[0]), obs[0])[None]
+    calls = {"audio_encoder": ({"audio": window[None]}, {"audio_features": feats}),
+             "perception": ({"states": states[None], "audio_features": feats}, {"observation": obs}),
+             "denoiser": ({"noisy_actions": noisy[None], "timestep": timestep, "observation": obs}, {"noise": eps})}
+    cases = {graph: {side: {k: g.add(f"{graph}/{k}", v) for k, v in tensors.items()}
+                     for side, tensors in zip(("inputs", "outputs"), io)} for graph, io in calls.items()}
 
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
-    # Each step's emitted frames are not stored apart: they are slices of stream/frames, and the
-    # model folder has a size budget.
-    runtime = OnnxRuntime.from_graphs(folder, Contract.from_config(cfg), tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
+    # Each step's emitted frames are not stored apart (the model folder has a size budget).
+    runtime = OnnxRuntime.from_graphs(folder, torch_rt.contract, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
-    steps = []
-    for i, s in enumerate(result.steps):
-        steps.append({
-            "c": s["c"],
-            "audio_window_start": int(audio_window_start(cfg, s["c"])),
-            "audio_window": g.add(f"stream/step{i}/audio_window", s["audio_window"]),
-            "audio_features": g.add(f"stream/step{i}/audio_features", s["audio_features"]),
-            "states": g.add(f"stream/step{i}/states", s["states"]),
-            "observation": g.add(f"stream/step{i}/observation", s["observation"]),
-            "noise": g.add(f"stream/step{i}/noise", s["noise"]),
-            "actions": g.add(f"stream/step{i}/actions", s["actions"]),
-        })
+    steps = [{"c": s["c"], "audio_window_start": int(audio_window_start(cfg, s["c"])),
+              **{k: g.add(f"stream/step{i}/{k}", s[k]) for k in STEP_TENSORS}} for i, s in enumerate(result.steps)]
     stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
               "ddim_steps": cfg.ddim_steps, "noise_scale": cfg.initial_noise_scale, "steps": steps, "frames": g.add("stream/frames", result.frames),
               "clamped_actions": result.clamped_actions}

@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -92,12 +92,8 @@ class Contract:
     @classmethod
     def from_config(cls, cfg) -> "Contract":
         """The contract a model.config.ModelConfig exports to (for the PyTorch runtime)."""
-        return cls(fps=cfg.fps, sample_rate=cfg.sample_rate, vertex_count=cfg.vertex_count, horizon=cfg.horizon,
-                   n_obs=cfg.n_obs, n_act=cfg.n_act, audio_left=cfg.audio_left, audio_right=cfg.audio_right,
-                   audio_window=cfg.audio_window, eps=cfg.eps, beta=cfg.beta, leak=cfg.leak,
-                   train_timesteps=cfg.train_timesteps, alphas_cumprod=alphas_cumprod(cfg.train_timesteps),
-                   final_alphas_cumprod=FINAL_ALPHAS_CUMPROD, ddim_steps=cfg.ddim_steps,
-                   initial_noise_scale=cfg.initial_noise_scale, representation=cfg.representation, decoder=cfg.decoder)
+        same = {f.name: getattr(cfg, f.name) for f in fields(cls) if hasattr(cfg, f.name)}  # the config's names are ours
+        return cls(**same, alphas_cumprod=alphas_cumprod(cfg.train_timesteps), final_alphas_cumprod=FINAL_ALPHAS_CUMPROD)
 
 
 def read_manifest(folder: str | Path, verify: bool = True) -> dict:

@@ -35,6 +35,19 @@ class JawHeuristic:
         w = self.weights(audio, n_frames)
         return (self.template[None] + w[:, None, None].astype(np.float32) * self.jaw[None]).astype(np.float32)
 
+    @classmethod
+    def for_head(cls, template: np.ndarray, asset, sample_rate: int, fps: float) -> "JawHeuristic":
+        """On `template` (V, 3), moved by the template asset's jawOpen target."""
+        return cls(template, asset.morph_deltas[asset.morph_names.index("jawOpen")], sample_rate, fps)
+
+    def fit_on_split(self, ds, count: int, seed: int) -> list[str]:
+        """Fit on `count` training sequences of `ds` drawn with `seed` (eval and the report draw
+        them alike); returns their ids."""
+        train = ds.ids("train")
+        ids = [train[i] for i in np.random.default_rng(seed).permutation(len(train))[:count]]
+        self.fit([ds[i] for i in ids], ds.lip)
+        return ids
+
     def fit(self, sequences, lip: np.ndarray) -> "JawHeuristic":
         """Grid search of gain and range minimising the lip-vertex squared error."""
         best = (np.inf, self.gain, self.range_db)

@@ -41,10 +41,6 @@ def summary(ms: list[float]) -> dict:
             "min": float(np.min(ms))}
 
 
-def time_call(fn, repeat: int) -> float:
-    return summary(time_samples(fn, repeat))["p50"]
-
-
 # ---------------------------------------------------------------- FLOPs
 
 
@@ -121,19 +117,9 @@ def graph_flops(path: str | Path, feeds: dict[str, np.ndarray]) -> dict:
     return {"total": sum(by_op.values()), "by_op": by_op}
 
 
-def step_flops(model: str | Path, rt, steps: list[int]) -> dict:
-    """FLOPs per graph call and per policy step (audio encoder + perception + K denoiser calls)."""
-    cfg, folder = rt.contract, Path(model)
-    files = {g: rt.manifest["graphs"][g]["file"] for g in ("audio_encoder", "perception", "denoiser")}
-    feeds = {
-        "audio_encoder": {"audio": np.zeros((1, cfg.audio_window), np.float32)},
-        "perception": {"states": np.repeat(rt.template[None, None], cfg.n_obs, 1).astype(np.float32),
-                       "audio_features": np.zeros((1, cfg.horizon, rt.encode_audio(np.zeros(cfg.audio_window, np.float32)).shape[-1]), np.float32)},
-    }
-    obs_dim = rt.observe(np.repeat(rt.template[None], cfg.n_obs, 0), feeds["perception"]["audio_features"][0]).shape[-1]
-    feeds["denoiser"] = {"noisy_actions": np.zeros((1, cfg.horizon, cfg.action_channels), np.float32),
-                         "timestep": np.array([cfg.train_timesteps - 1], np.int64),
-                         "observation": np.zeros((1, cfg.horizon, obs_dim), np.float32)}
+def step_flops(folder: Path, files: dict[str, str], feeds: dict[str, dict], steps: list[int]) -> dict:
+    """FLOPs per graph call (each graph g of `files` run on feeds[g]) and per policy step
+    (audio encoder + perception + K denoiser calls)."""
     per_graph = {g: graph_flops(folder / files[g], feeds[g]) for g in files}
     fixed = per_graph["audio_encoder"]["total"] + per_graph["perception"]["total"]
     return {"per_graph": per_graph,
@@ -202,7 +188,10 @@ def measure(model: str, threads: int, steps: list[int], repeat: int) -> dict:
         loop = PolicyStream(rt, ddim_steps=k)
         s = summary(time_samples(lambda: loop.step(audio), repeat))
         per_k.append({"k": k, **s, "rtf": step_seconds / (s["p50"] / 1000)})
-    flops = step_flops(model, rt, steps)
+    feeds = {"audio_encoder": {"audio": window[None]}, "perception": {"states": states[None], "audio_features": feats[None]},
+             "denoiser": {"noisy_actions": noisy[None], "timestep": np.array([cfg.train_timesteps - 1], np.int64),
+                          "observation": obs[None]}}
+    flops = step_flops(Path(model), {g: rt.manifest["graphs"][g]["file"] for g in feeds}, feeds, steps)
     return {
         "runtime": f"onnxruntime {ort.__version__} (Python, CPUExecutionProvider)",
         "threads": threads, "repeat": repeat, "step_seconds": step_seconds,

@@ -77,15 +77,15 @@ def by_family(ids, per) -> dict:
     return {k: aggregate(v) for k, v in sorted(groups.items())}
 
 
-def evaluate_baselines(ds, ids, template_asset, fit_ids):
+def evaluate_baselines(ds, ids, template_asset, fit_sequences, seed):
     import numpy as np
 
     from .baselines import JawHeuristic
     from .metrics import aggregate, sequence_metrics
 
     tmpl = np.asarray(ds.template, np.float32)
-    jaw = template_asset.morph_deltas[template_asset.morph_names.index("jawOpen")]
-    heuristic = JawHeuristic(tmpl, jaw, ds.sample_rate, ds.fps).fit([ds[i] for i in fit_ids], ds.lip)
+    heuristic = JawHeuristic.for_head(tmpl, template_asset, ds.sample_rate, ds.fps)
+    heuristic.fit_on_split(ds, fit_sequences, seed)
     static, loud = [], []
     for sid in ids:
         seq = ds[sid]
@@ -123,10 +123,7 @@ def run(args) -> int:
                                                       initial_noise_scale=args.initial_noise_scale)}
     if not args.no_baselines:
         template_asset = load_template(template_dir)
-        train_ids = ds.ids("train")
-        rng = np.random.default_rng(args.seed)
-        fit_ids = [train_ids[i] for i in rng.permutation(len(train_ids))[: args.fit_sequences]]
-        results.update(evaluate_baselines(ds, ids, template_asset, fit_ids))
+        results.update(evaluate_baselines(ds, ids, template_asset, args.fit_sequences, args.seed))
     print(f"\n{args.split} split of {args.data}: {len(ids)} sequences\n")
     print(markdown_table(results))
     families = sorted({f for r in results.values() for f in r.get("by_voice_family", {})})

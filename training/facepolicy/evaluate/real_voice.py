@@ -396,8 +396,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     pair = mouth_vertices(asset)
     neutral_gap = float(tmpl[pair[0], 1] - tmpl[pair[1], 1])
     gap_of = lambda v: (mouth_opening(np.asarray(v, np.float64), pair) - neutral_gap) * 1e3
-    jaw = asset.morph_deltas[asset.morph_names.index("jawOpen")]
-    heuristic = JawHeuristic(asset.neutral, jaw, cfg.sample_rate, cfg.fps)
+    heuristic = JawHeuristic.for_head(asset.neutral, asset, cfg.sample_rate, cfg.fps)
     heuristic.gain, heuristic.range_db = HEURISTIC_GAIN, HEURISTIC_RANGE_DB
     methods = ["model"] + (["heuristic", "static"] if baselines else [])
 

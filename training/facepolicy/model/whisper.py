@@ -235,25 +235,16 @@ class WhisperEncoder(nn.Module):
         v = read_ctranslate2(path, "encoder/")
         if "encoder/num_heads" in v and int(v["encoder/num_heads"]) != HEADS:
             raise WhisperWeightsError(f"{path}: {int(v['encoder/num_heads'])} attention heads, Whisper tiny has {HEADS}")
-        names = {"conv1.weight": "conv1/weight", "conv1.bias": "conv1/bias",
-                 "conv2.weight": "conv2/weight", "conv2.bias": "conv2/bias",
-                 "norm.weight": "layer_norm/gamma", "norm.bias": "layer_norm/beta"}
+        # Our module -> CTranslate2's variable; a Linear or conv has weight/bias, a LayerNorm gamma/beta.
+        modules = {"conv1": "conv1", "conv2": "conv2", "norm": "layer_norm"}
         for i in range(LAYERS):
-            src = f"layer_{i}/"
-            names.update({
-                f"blocks.{i}.attn_norm.weight": src + "self_attention/layer_norm/gamma",
-                f"blocks.{i}.attn_norm.bias": src + "self_attention/layer_norm/beta",
-                f"blocks.{i}.qkv.weight": src + "self_attention/linear_0/weight",
-                f"blocks.{i}.qkv.bias": src + "self_attention/linear_0/bias",
-                f"blocks.{i}.out.weight": src + "self_attention/linear_1/weight",
-                f"blocks.{i}.out.bias": src + "self_attention/linear_1/bias",
-                f"blocks.{i}.ffn_norm.weight": src + "ffn/layer_norm/gamma",
-                f"blocks.{i}.ffn_norm.bias": src + "ffn/layer_norm/beta",
-                f"blocks.{i}.fc1.weight": src + "ffn/linear_0/weight",
-                f"blocks.{i}.fc1.bias": src + "ffn/linear_0/bias",
-                f"blocks.{i}.fc2.weight": src + "ffn/linear_1/weight",
-                f"blocks.{i}.fc2.bias": src + "ffn/linear_1/bias",
-            })
+            modules.update({f"blocks.{i}.{ours}": f"layer_{i}/{theirs}" for ours, theirs in (
+                ("attn_norm", "self_attention/layer_norm"), ("qkv", "self_attention/linear_0"),
+                ("out", "self_attention/linear_1"), ("ffn_norm", "ffn/layer_norm"), ("fc1", "ffn/linear_0"),
+                ("fc2", "ffn/linear_1"))})
+        names = {f"{ours}.{p}": f"{theirs}/{q}" for ours, theirs in modules.items()
+                 for p, q in ((("weight", "gamma"), ("bias", "beta")) if theirs.endswith("layer_norm")
+                              else (("weight", "weight"), ("bias", "bias")))}
         state = {}
         for ours, theirs in {**names, "positions": "position_encodings/encodings"}.items():
             key = "encoder/" + theirs

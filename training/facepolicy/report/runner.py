@@ -251,11 +251,8 @@ def _predictor(variant: Variant, run_dir: Path, run_seed: int, protocol: dict, d
         asset = getattr(ds, "template_asset", None)
         if asset is None or "jawOpen" not in asset.morph_names:
             raise MeasureUnavailable("the jawOpen heuristic needs the template's jawOpen target")
-        train_ids = ds.ids("train")
-        rng = np.random.default_rng(plan.seed)
-        fit_ids = [train_ids[i] for i in rng.permutation(len(train_ids))[: plan.fit_sequences]]
-        jaw = JawHeuristic(tmpl, asset.morph_deltas[asset.morph_names.index("jawOpen")], ds.sample_rate, ds.fps)
-        jaw.fit([ds[i] for i in fit_ids], ds.lip)
+        jaw = JawHeuristic.for_head(tmpl, asset, ds.sample_rate, ds.fps)
+        fit_ids = jaw.fit_on_split(ds, plan.fit_sequences, plan.seed)
         return ((lambda seq, i: (jaw.predict(seq.audio, len(seq.vertices)), 0)), None,
                 {"gain": jaw.gain, "range_db": jaw.range_db, "fit_sequences": len(fit_ids)})
     from ..contract.runtimes import TorchRuntime

@@ -22,9 +22,6 @@ from pathlib import Path
 
 from .config import TrainConfig, add_arguments, from_args  # noqa: F401  (add_arguments: the CLI's)
 
-# Written beside the checkpoints; `facepolicy export` embeds it as the manifest's `training` block.
-TRAINING_INFO = "training-info.json"
-
 
 class NonFiniteLoss(RuntimeError):
     pass
@@ -94,7 +91,7 @@ def train(ds, tc: TrainConfig) -> int:
     from tqdm import tqdm
 
     from ..datasets import augment, pad_with_silence
-    from ..files import write_json_atomic
+    from ..files import TRAINING_INFO, write_json_atomic
     from ..model.checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
     from ..model.config import ModelConfig
     from ..model.face_policy import FacePolicy, count_parameters
