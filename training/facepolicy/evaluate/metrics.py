@@ -9,6 +9,8 @@
   FDD is that value for the ground truth minus that for the prediction (signed per sequence; the
   evaluation reports the mean of its absolute value and the signed mean).
 - Lip jerk: mean norm of the third time derivative of lip vertex positions (m/s^3): smoothness.
+- Mouth opening: the vertical gap between the inner edges of the lips on the midline, per frame,
+  and the Pearson r of its track with another's.
 """
 from __future__ import annotations
 
@@ -70,3 +72,35 @@ def aggregate(per_sequence: list[dict[str, float]]) -> dict[str, float]:
     out["fdd_signed"] = float(np.mean([m["fdd"] for m in per_sequence]))
     out["sequences"] = len(per_sequence)
     return out
+
+
+class MeasureUnavailable(ValueError):
+    """The dataset lacks what a measure needs (the message says what)."""
+
+
+def mouth_vertices(template_asset) -> tuple[int, int]:
+    """(upper, lower): the inner edges of the upper and lower lip on the midline. The lower lip is
+    what jawOpen moves; the upper lip is the rest of the midline lip vertices."""
+    if template_asset is None or "jawOpen" not in getattr(template_asset, "morph_names", []):
+        raise MeasureUnavailable("mouth opening needs the template's jawOpen target to tell the lower lip from "
+                                 "the upper (a facepolicy corpus has it; VOCASET/BIWI folders do not)")
+    t = template_asset
+    mid = t.lip[np.abs(t.neutral[t.lip, 0] - np.median(t.neutral[t.lip, 0])) < 0.003]
+    jaw = np.linalg.norm(t.morph_deltas[t.morph_names.index("jawOpen")][mid], axis=1)
+    upper, lower = mid[jaw < 0.3 * jaw.max()], mid[jaw >= 0.3 * jaw.max()]
+    if len(upper) == 0 or len(lower) == 0:
+        raise MeasureUnavailable("no midline lip vertices on one side of the mouth: the lip mask does not span the lips")
+    return int(upper[np.argmin(t.neutral[upper, 1])]), int(lower[np.argmax(t.neutral[lower, 1])])
+
+
+def mouth_opening(vertices: np.ndarray, pair: tuple[int, int]) -> np.ndarray:
+    """(T, V, 3) -> (T,) vertical inner-lip gap in metres."""
+    return vertices[:, pair[0], 1] - vertices[:, pair[1], 1]
+
+
+def track_correlation(pred: np.ndarray, gt: np.ndarray) -> float:
+    """Pearson r of two tracks; 0 when the prediction does not move (a static face follows nothing)."""
+    sp, sg = float(np.std(pred)), float(np.std(gt))
+    if sp < 1e-9 or sg < 1e-9:
+        return 0.0
+    return float(np.mean((pred - pred.mean()) * (gt - gt.mean())) / (sp * sg))

@@ -3,7 +3,7 @@
 The model only ever heard synthetic voices. This runs it, through the reference streaming loop
 (closed loop, exactly as the browser does), on real recorded English words (Debian's
 ktuberling-data, datasets/realwords.py) under several listening conditions, and measures what a
-viewer sees on the midline lip gap (report/measures.py's inner-lip vertex pair):
+viewer sees on the midline lip gap (metrics.py's inner-lip vertex pair):
 
 1. /p b m/ closures: a bilabial is *caught* when the gap falls to within CLOSED_MM of the
    neutral face's gap somewhere in the phone +- WINDOW_FRAMES frames (67 ms). *False closures*:
@@ -198,7 +198,7 @@ def is_vowel(phone: str) -> bool:
 
 def word_measures(gap_mm: np.ndarray, ref_gap_mm: np.ndarray, phones, fps: float) -> dict:
     """Closure, opening and tracking numbers of one word's gap track against its phones."""
-    from ..report.measures import track_correlation
+    from .metrics import track_correlation
 
     n = len(ref_gap_mm)
     gap = gap_mm[:n]
@@ -368,7 +368,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
       frame of a policy step, where a fresh diffusion sample takes over, and on the other seven).
     """
     from ..datasets.realwords import DEFAULT_ROOT, RealWordsDataset
-    from ..report.measures import mouth_opening, mouth_vertices
+    from .metrics import mouth_opening, mouth_vertices
     from ..contract.stream import gaussian_noise, run_stream
     from ..contract.windows import frame_at
     from .baselines import JawHeuristic

@@ -94,7 +94,7 @@ def command_line(args, plan) -> str:
 def run(args) -> int:
     passive_omp_wait()
     from ..datasets import open_dataset
-    from .measures import MeasureUnavailable
+    from ..evaluate.metrics import MeasureUnavailable
     from .runner import (
         evaluate_run,
         load_or_make_protocol,

@@ -123,7 +123,7 @@ def contact_sheet(path: Path, ds, protocol: dict, results: dict) -> None:
 
 
 def gt_opening_by_class(ds, protocol: dict) -> dict[str, float]:
-    from .measures import mouth_opening as opening
+    from ..evaluate.metrics import mouth_opening as opening
     from .measures import opening_by_class, pool_by_class
 
     pair = tuple(protocol["mouth_pair"])

@@ -1,47 +1,15 @@
-"""What the report measures on one predicted sequence beyond evaluate/metrics.py: mouth opening
-(per frame, per viseme class, and how well its track follows the ground truth's), and the
-vertices the figures follow. The Table I metrics themselves come from evaluate.metrics."""
+"""What the report measures on one predicted sequence beyond the Table I metrics
+(evaluate/metrics.py): mouth opening per viseme class and how well its track follows the ground
+truth's, and the vertices the figures follow."""
 from __future__ import annotations
 
 import numpy as np
 
 from ..animation.visemes import VISEME_CLASSES
-from ..evaluate.metrics import sequence_metrics
+from ..evaluate.metrics import MeasureUnavailable, mouth_opening, sequence_metrics, track_correlation
 
 # Per-sequence values that the table reports; FDD enters as |FDD| (evaluate.metrics.aggregate does the same).
 METRICS = ("mve", "lve", "fdd", "ufve", "lip_jerk", "mouth_r")
-
-
-class MeasureUnavailable(ValueError):
-    """The dataset lacks what a measure needs (the message says what)."""
-
-
-def mouth_vertices(template_asset) -> tuple[int, int]:
-    """(upper, lower): the inner edges of the upper and lower lip on the midline. The lower lip is
-    what jawOpen moves; the upper lip is the rest of the midline lip vertices."""
-    if template_asset is None or "jawOpen" not in getattr(template_asset, "morph_names", []):
-        raise MeasureUnavailable("mouth opening needs the template's jawOpen target to tell the lower lip from "
-                                 "the upper (a facepolicy corpus has it; VOCASET/BIWI folders do not)")
-    t = template_asset
-    mid = t.lip[np.abs(t.neutral[t.lip, 0] - np.median(t.neutral[t.lip, 0])) < 0.003]
-    jaw = np.linalg.norm(t.morph_deltas[t.morph_names.index("jawOpen")][mid], axis=1)
-    upper, lower = mid[jaw < 0.3 * jaw.max()], mid[jaw >= 0.3 * jaw.max()]
-    if len(upper) == 0 or len(lower) == 0:
-        raise MeasureUnavailable("no midline lip vertices on one side of the mouth: the lip mask does not span the lips")
-    return int(upper[np.argmin(t.neutral[upper, 1])]), int(lower[np.argmax(t.neutral[lower, 1])])
-
-
-def mouth_opening(vertices: np.ndarray, pair: tuple[int, int]) -> np.ndarray:
-    """(T, V, 3) -> (T,) vertical inner-lip gap in metres."""
-    return vertices[:, pair[0], 1] - vertices[:, pair[1], 1]
-
-
-def track_correlation(pred: np.ndarray, gt: np.ndarray) -> float:
-    """Pearson r of two tracks; 0 when the prediction does not move (a static face follows nothing)."""
-    sp, sg = float(np.std(pred)), float(np.std(gt))
-    if sp < 1e-9 or sg < 1e-9:
-        return 0.0
-    return float(np.mean((pred - pred.mean()) * (gt - gt.mean())) / (sp * sg))
 
 
 def measure_sequence(pred: np.ndarray, seq, ds, pair: tuple[int, int] | None) -> dict:

@@ -21,13 +21,8 @@ import numpy as np
 
 from ..animation.visemes import VISEME_ID
 from ..files import write_json_atomic
-from .measures import (
-    MeasureUnavailable,
-    measure_sequence,
-    mouth_vertices,
-    segments,
-    trajectory_vertices,
-)
+from ..evaluate.metrics import MeasureUnavailable, mouth_vertices
+from .measures import measure_sequence, segments, trajectory_vertices
 from .variants import Variant
 
 # Viseme classes drawn in the contact sheet (Fig. 3 style): closure, labiodental, open, spread, rounded.
