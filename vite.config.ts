@@ -66,6 +66,8 @@ export default defineConfig({
     environment: 'node',
     globalSetup: ['tests/unit/global-setup.ts'],
     testTimeout: 60_000,
+    // A loaded 2-core machine can take longer than the default 10 s to create ORT sessions in a beforeAll.
+    hookTimeout: 60_000,
     pool: 'forks',
     maxWorkers: 2,
   },

@@ -3,6 +3,7 @@ import { FacePolicyError } from '../core/errors';
 import { ARKIT_BLENDSHAPES } from '../face/arkit-solve';
 import { frameCamera } from '../face/FaceRenderer';
 import { parseGltf } from '../face/template';
+import { createView, type View } from '../face/view';
 import { defaultAssetsBase } from '../player/assets';
 
 export interface ArkitAvatarOptions {
@@ -20,21 +21,11 @@ export interface ArkitAvatarOptions {
  * eyes, teeth and tongue into meshes of their own).
  */
 export class ArkitAvatar {
-  private readonly scene = new THREE.Scene();
-  private readonly camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
   private readonly targets = new Map<string, { mesh: THREE.Mesh; index: number }[]>();
-  private readonly resizeObserver: ResizeObserver;
   private frameRequest = 0;
 
-  private constructor(private readonly canvas: HTMLCanvasElement, private readonly renderer: THREE.WebGLRenderer, root: THREE.Object3D, background?: string) {
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
-    this.renderer.outputColorSpace = THREE.SRGBColorSpace;
-    this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
-    this.scene.background = new THREE.Color(background ?? 0x1d2127);
-    this.scene.add(new THREE.HemisphereLight(0xf4f1ee, 0x4a423c, 1.4));
-    const key = new THREE.DirectionalLight(0xfff1e0, 2.2);
-    key.position.set(0.6, 0.8, 1.0);
-    this.scene.add(key, root);
+  private constructor(private readonly view: View, root: THREE.Object3D) {
+    view.scene.add(view.key, root);
     root.traverse((o) => {
       const mesh = o as THREE.Mesh;
       if (!mesh.isMesh || !mesh.morphTargetDictionary) return;
@@ -45,31 +36,27 @@ export class ArkitAvatar {
         this.targets.set(name, list);
       }
     });
-    frameCamera(this.camera, root, { yaw: 0, pitch: 0, distance: 0.95 / 0.967 }); // straight on, a little closer
-    this.resizeObserver = new ResizeObserver(() => this.resize());
-    this.resizeObserver.observe(canvas);
-    this.resize();
+    frameCamera(view.camera, root, { yaw: 0, pitch: 0, distance: 0.95 / 0.967 }); // straight on, a little closer
   }
 
   /** Loads the head at `url` (binary or JSON glTF, meshopt and KTX2 compression supported). */
   static async load(canvas: HTMLCanvasElement, url: string, opts: ArkitAvatarOptions = {}): Promise<ArkitAvatar> {
-    const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+    let avatar: ArkitAvatar | undefined;
+    const view = createView(canvas, opts.background ?? 0x1d2127, () => avatar?.render());
     const transcoderPath = new URL('basis/', new URL(opts.assetsBase ?? defaultAssetsBase(), document.baseURI)).href;
     try {
       const abs = new URL(url, document.baseURI).href;
       const res = await fetch(abs);
       if (!res.ok) throw new Error(`HTTP ${res.status} ${res.statusText}`);
-      const scene = await parseGltf(await res.arrayBuffer(), abs, { renderer, transcoderPath, compressedTextures: opts.textures !== 'plain' });
-      const avatar = new ArkitAvatar(canvas, renderer, scene, opts.background);
-      const known = ARKIT_BLENDSHAPES.filter((n) => avatar.targets.has(n));
-      if (known.length === 0) {
-        avatar.dispose();
+      const scene = await parseGltf(await res.arrayBuffer(), abs, { renderer: view.renderer, transcoderPath, compressedTextures: opts.textures !== 'plain' });
+      const made = (avatar = new ArkitAvatar(view, scene));
+      if (made.names.length === 0) {
         throw new FacePolicyError('template-invalid', `${url} has no morph targets with ARKit names (jawOpen, mouthClose, …); it cannot be driven by ARKit weights.`);
       }
-      avatar.render();
-      return avatar;
+      made.render();
+      return made;
     } catch (e) {
-      renderer.dispose();
+      view.dispose(); // the avatar's too, if it was made
       if (e instanceof FacePolicyError) throw e;
       throw new FacePolicyError('template-invalid', `The avatar ${url} could not be loaded: ${(e as Error).message}`);
     }
@@ -96,20 +83,11 @@ export class ArkitAvatar {
   }
 
   private render(): void {
-    this.renderer.render(this.scene, this.camera);
-  }
-
-  private resize(): void {
-    const w = this.canvas.clientWidth || 1, h = this.canvas.clientHeight || 1;
-    this.renderer.setSize(w, h, false);
-    this.camera.aspect = w / h;
-    this.camera.updateProjectionMatrix();
-    this.render();
+    this.view.renderer.render(this.view.scene, this.view.camera);
   }
 
   dispose(): void {
     cancelAnimationFrame(this.frameRequest);
-    this.resizeObserver.disconnect();
-    this.renderer.dispose();
+    this.view.dispose();
   }
 }

@@ -3,6 +3,7 @@ import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { loadTemplate, type FaceTemplate, type TemplateLoadOptions } from './template';
 import { SeamAwareNormals } from './normals';
 import { JawFollower } from './jaw';
+import { createView, type View } from './view';
 
 export interface CameraOptions {
   /** Vertical field of view, degrees (default 30). */
@@ -44,14 +45,14 @@ export function frameCamera(camera: THREE.PerspectiveCamera, object: THREE.Objec
  */
 export class FaceRenderer {
   readonly renderer: THREE.WebGLRenderer;
-  readonly scene = new THREE.Scene();
-  readonly camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
+  readonly scene: THREE.Scene;
+  readonly camera: THREE.PerspectiveCamera;
+  private readonly view: View;
   private controls: OrbitControls;
   private template?: FaceTemplate;
   private cameraOptions: CameraOptions = {};
   private normals?: SeamAwareNormals;
   private jaw?: JawFollower;
-  private resizeObserver: ResizeObserver;
   private running = false;
   /** Something changed since the last frame (camera, vertices, size): draw again. */
   private dirty = true;
@@ -60,35 +61,22 @@ export class FaceRenderer {
   /** Called once per display frame while animating, before rendering; it may call setVertices. */
   onBeforeRender?: (nowMs: number) => void;
 
-  constructor(private readonly canvas: HTMLCanvasElement) {
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
-    this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
-    this.renderer.outputColorSpace = THREE.SRGBColorSpace;
-    this.scene.background = new THREE.Color(0x1d2127);
-    this.addLights();
-    this.controls = new OrbitControls(this.camera, canvas);
-    this.controls.enableDamping = true;
-    // A still face costs nothing: frames are drawn only when something moves.
-    this.controls.addEventListener('change', () => { this.dirty = true; });
-    this.resizeObserver = new ResizeObserver(() => this.resize());
-    this.resizeObserver.observe(canvas);
-    this.resize();
-  }
-
-  private addLights(): void {
+  constructor(canvas: HTMLCanvasElement) {
+    this.view = createView(canvas, 0x1d2127, () => { this.dirty = true; });
+    ({ renderer: this.renderer, scene: this.scene, camera: this.camera } = this.view);
     // Soft three-point lighting: warm key, cool fill, a rim light to separate the head, and a
     // sky/ground ambient. No environment map: the skin is fully rough, so it would add only this
     // ambient, and pre-filtering one costs seconds of start-up on software-rendered WebGL.
-    this.scene.add(new THREE.HemisphereLight(0xf4f1ee, 0x4a423c, 1.4));
-    const key = new THREE.DirectionalLight(0xfff1e0, 2.2);
-    key.position.set(0.6, 0.8, 1.0);
     const fill = new THREE.DirectionalLight(0xdde8ff, 0.7);
     fill.position.set(-1.0, 0.2, 0.6);
     const rim = new THREE.DirectionalLight(0xffffff, 1.2);
     rim.position.set(0.0, 0.6, -1.0);
-    this.camera.add(key, fill); // key and fill follow the camera so the face stays lit when orbiting
+    this.camera.add(this.view.key, fill); // key and fill follow the camera so the face stays lit when orbiting
     this.scene.add(this.camera, rim);
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.enableDamping = true;
+    // A still face costs nothing: frames are drawn only when something moves.
+    this.controls.addEventListener('change', () => { this.dirty = true; });
   }
 
   async load(data: ArrayBuffer, url: string, opts: Omit<TemplateLoadOptions, 'renderer'>): Promise<FaceTemplate> {
@@ -159,18 +147,9 @@ export class FaceRenderer {
     this.renderer.setAnimationLoop(null);
   }
 
-  private resize(): void {
-    const w = this.canvas.clientWidth || 1, h = this.canvas.clientHeight || 1;
-    this.renderer.setSize(w, h, false);
-    this.camera.aspect = w / h;
-    this.camera.updateProjectionMatrix();
-    this.dirty = true;
-  }
-
   dispose(): void {
     this.stop();
-    this.resizeObserver.disconnect();
     this.controls.dispose();
-    this.renderer.dispose();
+    this.view.dispose();
   }
 }

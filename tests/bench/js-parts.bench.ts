@@ -24,7 +24,7 @@ test('JavaScript parts of a policy step', () => {
     ddimUpdate: time(() => { ddimStep(x, eps, 99, 49, manifest.scheduler.alphas_cumprod, new Float32Array(x.length), manifest.scheduler.final_alphas_cumprod); }),
     inverseAccumulate: time(() => { accumulate(template, actions, template, manifest.actions); }),
   };
-  const k = manifest.scheduler.default_steps;
+  const k = manifest.scheduler.ddim_steps;
   const rows = [
     [`noise for one step (H × 3V = ${H * V3} values)`, f(parts.noise.p50, 2), f(parts.noise.p95, 2)],
     ['one DDIM update (K per step)', f(parts.ddimUpdate.p50, 2), f(parts.ddimUpdate.p95, 2)],

@@ -109,7 +109,7 @@ test('microphone latency and main thread', async ({ page }) => {
   if (b.capture.batches === 0) throw new Error('the capture worklet delivered nothing: the microphone did not start');
   if (b.onsets.length < 2) throw new Error(`no speech onsets found in what the capture worklet delivered (${b.capture.batches} batches at ${b.capture.rate} Hz, peak ${b.capture.peak.toFixed(3)}, longest near-silence ${b.capture.longestQuiet.toFixed(2)} s): is the fake microphone playing ${onsetWav}?`);
   const text = [
-    `Fake microphone: 2 s of silence, then 1.2 s of espeak-ng speech, looped by Chromium; ${MIC_SECONDS} s, K = ${manifest.scheduler.default_steps}, backend ${h.backend?.backend} with ${h.backend?.threads} thread(s).`,
+    `Fake microphone: 2 s of silence, then 1.2 s of espeak-ng speech, looped by Chromium; ${MIC_SECONDS} s, K = ${manifest.scheduler.ddim_steps}, backend ${h.backend?.backend} with ${h.backend?.threads} thread(s).`,
     'Latency = from the speech onset sample entering the page from the capture worklet (page clock: batch arrival minus the samples after it) to the first 30 Hz sample of the face on screen whose mouth opening passes 30 % of its closed-to-open range (± 33 ms sampling).',
     '',
     table(['onsets measured', 'skipped (mouth open at the onset)', 'missed (no opening within 2 s)', 'latency p50 ms', 'p95 ms', 'min ms', 'max ms', 'the app\'s own display delay (s)'],
@@ -171,7 +171,7 @@ test('file playback A/V sync and main thread', async ({ page }) => {
   let bestLag = 0;
   for (let l = -6; l <= 9; l++) if (corrAt(l) > corrAt(bestLag)) bestLag = l;
   const text = [
-    `File playback of ${f(h.decoded?.seconds ?? 0, 1)} s of espeak-ng speech (48 kHz WAV), K = ${manifest.scheduler.default_steps}, backend ${h.backend?.backend} with ${h.backend?.threads} thread(s); ${h.stalls} playback stall(s).`,
+    `File playback of ${f(h.decoded?.seconds ?? 0, 1)} s of espeak-ng speech (48 kHz WAV), K = ${manifest.scheduler.ddim_steps}, backend ${h.backend?.backend} with ${h.backend?.threads} thread(s); ${h.stalls} playback stall(s).`,
     'A/V error = the frame offset (0.05-frame steps, ±5 frames) that best maps the 30 Hz samples of the mouth on screen, taken with the audio clock the page reads (AudioContext output timestamp), onto the mouth of each model frame.',
     '',
     table(['samples', 'A/V error (frames)', 'residual RMS (mm)', 'mouth range over the file (mm)', 'model: loudness → mouth lag (frames; correlation)'],

@@ -2,6 +2,7 @@ import { execFileSync } from 'node:child_process';
 import { mkdirSync, readdirSync, readFileSync, statSync, writeFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import type { Page } from '@playwright/test';
+import { validateManifest } from '../../src/core/manifest';
 import { manifestJson, MODEL_DIR } from '../e2e/helpers';
 
 export { MODEL_DIR };
@@ -10,11 +11,11 @@ export const OUT = resolve(ROOT, 'bench-results');
 /** One JSON file per section while the run goes; the teardown merges them into bench-<date>.json. */
 export const PARTS = resolve(OUT, 'parts');
 export const BENCH_FIXTURES = resolve(OUT, 'fixtures');
-export const manifest = manifestJson();
+export const manifest = validateManifest(manifestJson(), 'manifest.json'); // contract v2's names, whichever version
 /** Seconds of animation one policy step makes (N_act frames). */
 export const stepSeconds = manifest.windows.n_act / manifest.fps;
 /** The DDIM step counts the issue asks for, plus the manifest's default. */
-export const STEP_COUNTS = [...new Set([2, 4, 8, manifest.scheduler.default_steps as number])].sort((a, b) => a - b);
+export const STEP_COUNTS = [...new Set([2, 4, 8, manifest.scheduler.ddim_steps])].sort((a, b) => a - b);
 
 export interface Stats { n: number; p50: number; p95: number; min: number; max: number; mean: number }
 

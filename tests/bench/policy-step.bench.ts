@@ -29,7 +29,7 @@ test('policy step on WASM, 1 and 2 threads', async ({ page }) => {
       runs.push({ backend: info.backend, threads: info.threads, k, ...(await timeSteps(page, k, resolve(BENCH_FIXTURES, 'speech_x2_48k.wav'))) });
     }
   }
-  const verdicts = runs.filter((r) => r.k === manifest.scheduler.default_steps).map((r) =>
+  const verdicts = runs.filter((r) => r.k === manifest.scheduler.ddim_steps).map((r) =>
     budget(`policy step p95 ≤ 100 ms at the default K (WASM, ${r.threads} thread${r.threads > 1 ? 's' : ''})`, `p95 ${f(r.step.p95)} ms, RTF ${f(r.rtfP95, 2)} at p95`, r.step.p95 <= 100));
   writeSection('2-policy-step', `Policy step, headless Chromium, ${manifest.name} model (N_act ${manifest.windows.n_act} frames = ${f(stepSeconds * 1000, 0)} ms of animation per step; RTF = seconds animated per second of compute)`, [stepTable(runs), '', ...verdicts].join('\n'), runs);
 });

@@ -35,7 +35,7 @@ export async function timeSteps(page: Page, k: number, file: string): Promise<Om
 }
 
 export function stepTable(runs: WebRun[]): string {
-  const def = manifest.scheduler.default_steps;
+  const def = manifest.scheduler.ddim_steps;
   return table(
     ['backend', 'threads', 'K', 'steps', 'step p50 ms', 'step p95 ms', 'audio enc. p50', 'perception p50', `denoiser ×K p50 (per call)`, 'rest: noise, DDIM, inverse + acc. p50', 'RTF at p50', 'RTF at p95'],
     runs.map((r) => [
