@@ -234,7 +234,10 @@ async function recordVideo(): Promise<void> {
 
 ui.mic.addEventListener('click', () => void toggleMic());
 ui.stop.addEventListener('click', () => {
-  if (hook.state === 'recording') Object.assign(hook, { state: 'idle' }) && (recordingStopped = true);
+  if (hook.state === 'recording') {
+    hook.state = 'idle';
+    recordingStopped = true;
+  }
   player.stop();
 });
 ui.exportGltf.addEventListener('click', () => void downloadGltf());

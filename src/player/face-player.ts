@@ -252,6 +252,7 @@ export class FacePlayer extends EventTarget {
   /** Fetches and plays an audio file. */
   async playUrl(url: string): Promise<void> {
     await this.loaded();
+    const request = ++this.playRequest;
     const abs = new URL(url, document.baseURI).href;
     let res: Response;
     try {
@@ -260,7 +261,8 @@ export class FacePlayer extends EventTarget {
       throw this.fail(new FacePolicyError('audio-corrupt', `Could not fetch the audio ${abs}: ${(e as Error).message}`), 'audio-corrupt', '');
     }
     if (!res.ok) throw this.fail(new FacePolicyError('audio-corrupt', `Could not fetch the audio ${abs}: HTTP ${res.status} ${res.statusText}.`), 'audio-corrupt', '');
-    await this.playFile(await res.blob(), abs.slice(abs.lastIndexOf('/') + 1) || abs);
+    const blob = await res.blob();
+    if (request === this.playRequest) await this.playFile(blob, abs.slice(abs.lastIndexOf('/') + 1) || abs);
   }
 
   /** Plays audio that is already decoded (an AudioBuffer, or channels at a sample rate). */
@@ -305,7 +307,7 @@ export class FacePlayer extends EventTarget {
   /** Drives the face from the microphone until stop(). */
   async startMic(): Promise<void> {
     await this.loaded();
-    ++this.playRequest;
+    const request = ++this.playRequest;
     this.stop();
     const m = this.model!.manifest;
     // The captured audio is joined into the recording when the microphone stops.
@@ -319,6 +321,7 @@ export class FacePlayer extends EventTarget {
       }, (samples) => {
         if (kept < maxSamples) { batches.push(samples.slice()); kept += samples.length; }
       });
+      if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
       this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' }, 'microphone', seconds);
       this.micAudio = batches;
       this.setSession(s);
