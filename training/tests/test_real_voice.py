@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from facepolicy.evaluate import conditions as C
+from facepolicy.evaluate import lip_gap as G
 from facepolicy.evaluate import real_voice as rv
 
 MODEL = Path(__file__).resolve().parents[2] / "models" / "default"
@@ -22,15 +24,15 @@ def open_track(n=40, mm=8.0):
 def test_closure_detector_catches_a_closure_within_two_frames_and_nothing_else():
     gap = open_track()
     gap[12:14] = 0.2  # lips closed for two frames
-    assert rv.closure_caught(gap, np.array([12, 13]))
-    assert rv.closure_caught(gap, np.array([9, 10]))  # the closure starts 2 frames after the phone
-    assert not rv.closure_caught(gap, np.array([8, 9]))  # 3 frames: too late
-    assert not rv.closure_caught(gap, np.array([25, 26]))  # open all around
+    assert G.closure_caught(gap, np.array([12, 13]))
+    assert G.closure_caught(gap, np.array([9, 10]))  # the closure starts 2 frames after the phone
+    assert not G.closure_caught(gap, np.array([8, 9]))  # 3 frames: too late
+    assert not G.closure_caught(gap, np.array([25, 26]))  # open all around
     # Nearly closed is not closed: 1.5 mm is a visible gap.
     half = open_track()
     half[12:14] = 1.5
-    assert not rv.closure_caught(half, np.array([12, 13]))
-    assert rv.closure_caught(half, np.array([12, 13]), threshold_mm=2.0)
+    assert not G.closure_caught(half, np.array([12, 13]))
+    assert G.closure_caught(half, np.array([12, 13]), threshold_mm=2.0)
 
 
 def test_false_closures_count_only_closures_away_from_bilabials_and_pauses():
@@ -41,9 +43,9 @@ def test_false_closures_count_only_closures_away_from_bilabials_and_pauses():
     allowed = np.zeros(len(gap), bool)
     allowed[3:9] = True
     allowed[29:35] = True
-    assert rv.closed_runs(gap) == [(5, 7), (20, 21), (30, 33)]
-    assert rv.false_closures(gap, allowed, FPS) == 1
-    assert rv.false_closures(open_track(), allowed, FPS) == 0
+    assert G.closed_runs(gap) == [(5, 7), (20, 21), (30, 33)]
+    assert G.false_closures(gap, allowed, FPS) == 1
+    assert G.false_closures(open_track(), allowed, FPS) == 0
 
 
 def test_word_measures_on_a_synthetic_word():
@@ -51,25 +53,25 @@ def test_word_measures_on_a_synthetic_word():
     phones = [(0.0, 0.1, ""), (0.1, 0.2, "b"), (0.2, 0.5, "ɑ"), (0.5, 0.6, "b"), (0.6, 0.9, "ɑ"), (0.9, 1.0, "")]
     ref = open_track(30, 9.0)
     ref[:6], ref[14:19], ref[27:] = 0.0, 0.0, 0.0
-    m = rv.word_measures(ref, ref, phones, FPS)
+    m = G.word_measures(ref, ref, phones, FPS)
     assert m["bilabials"] == [True, True] and m["medial"] == [False, True]
     assert m["false_closures"] == 0 and m["gap_r"] == pytest.approx(1.0)
     assert np.median(m["vowel_gap"]) == 9.0
     # A mouth that never closes misses both; one that closes on the vowel gets a false closure.
-    never = rv.word_measures(open_track(30, 5.0), ref, phones, FPS)
+    never = G.word_measures(open_track(30, 5.0), ref, phones, FPS)
     assert never["bilabials"] == [False, False] and never["false_closures"] == 0
     wrong = open_track(30, 9.0)
     wrong[10] = 0.0
-    assert rv.word_measures(wrong, ref, phones, FPS)["false_closures"] == 1
+    assert G.word_measures(wrong, ref, phones, FPS)["false_closures"] == 1
 
 
 def test_listening_conditions_have_their_levels_and_bands():
     rng = np.random.default_rng(0)
     sr = 16000
-    for make in (rv.white_noise, rv.pink_noise):
+    for make in (C.white_noise, C.pink_noise):
         x = make(4 * sr, -35.0, rng)
         assert 20 * np.log10(np.sqrt(np.mean(x.astype(np.float64) ** 2))) == pytest.approx(-35.0, abs=0.3)
-    spec = np.abs(np.fft.rfft(rv.pink_noise(4 * sr, -35.0, rng))) ** 2
+    spec = np.abs(np.fft.rfft(C.pink_noise(4 * sr, -35.0, rng))) ** 2
     f = np.fft.rfftfreq(4 * sr, 1 / sr)
     # 1/f: each octave holds the same power, so 100-200 Hz has as much as 3.2-6.4 kHz.
     low, high = spec[(f >= 100) & (f < 200)].sum(), spec[(f >= 3200) & (f < 6400)].sum()
@@ -77,12 +79,12 @@ def test_listening_conditions_have_their_levels_and_bands():
     t = np.arange(2 * sr) / sr
     hum, voice = 0.3 * np.sin(2 * np.pi * 40 * t), 0.3 * np.sin(2 * np.pi * 1000 * t)
     level = lambda x: 20 * np.log10(np.sqrt(np.mean(x[sr // 2:-sr // 2] ** 2)))
-    mic_voice = rv.laptop_mic(voice.astype(np.float32), sr, rng)
+    mic_voice = C.laptop_mic(voice.astype(np.float32), sr, rng)
     assert len(mic_voice) == len(voice)
     assert level(mic_voice) - level(voice) == pytest.approx(-12.0, abs=0.5)  # gain; the noise is 25 dB down
-    assert level(rv.laptop_mic(hum.astype(np.float32), sr, rng)) - level(hum) < -30  # below the band
+    assert level(C.laptop_mic(hum.astype(np.float32), sr, rng)) - level(hum) < -30  # below the band
     with pytest.raises(rv.RealVoiceError, match="digital silence"):
-        rv.laptop_mic(np.zeros(sr, np.float32), sr, rng)
+        C.laptop_mic(np.zeros(sr, np.float32), sr, rng)
 
 
 def shipped_model():
