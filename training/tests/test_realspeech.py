@@ -73,11 +73,12 @@ def test_parse_fillets_dialogs():
 def test_parse_asterisk_texts():
     txt = ("\ufeff; Core Asterisk Sounds in English\n\nactivated: Activated.\nbeep: [this is a simple beep tone]\n"
            "digits/h-50: quincuagésimo\nat-tone-time-exactly: At the sound of the tone, the time will be exactly...\n"
-           "conf-x: Press 1  to mute. [pause] Press 2.\n")
+           "conf-x: Press 1  to mute. [pause] Press 2.\nconfbridge-join: <beep ascending>\nsilence/1: (1 second of silence)\n"
+           "vm-intro: Please leave your message after the tone. (simple tone sound plays)\nsilence/2: x\n")
     t = parse_asterisk_texts(txt)
     assert t == {"activated": "Activated.", "digits/h-50": "quincuagésimo",
                  "at-tone-time-exactly": "At the sound of the tone, the time will be exactly...",
-                 "conf-x": "Press 1 to mute. Press 2."}
+                 "conf-x": "Press 1 to mute. Press 2.", "vm-intro": "Please leave your message after the tone."}
     assert rsources.safe_key("digits/h-50") == "digits_h-50"
 
 

@@ -82,7 +82,7 @@ def notice_text(sources: list[Source] | list[str] | dict) -> str:
     packages, licence and attribution. Accepts Source objects, source names, or a corpus manifest."""
     if isinstance(sources, dict):
         rows = [(n, s["packages"], s["licence"], s["attribution"], s.get("url", ""))
-                for n, s in sorted(sources.get("sources", {}).items())]
+                for n, s in sorted(sources.get("sources", {}).items()) if s.get("utterances", 1) > 0]
     else:
         objs = [SOURCES[s] if isinstance(s, str) else s for s in sources]
         rows = [(s.name, [list(p) for p in s.packages], s.licence, s.attribution, s.url) for s in objs]
@@ -91,7 +91,7 @@ def notice_text(sources: list[Source] | list[str] | dict) -> str:
              "level-normalised; the face targets were derived from them by rule):", ""]
     for name, packages, licence, attribution, url in rows:
         pk = ", ".join(f"{p} {v}" for p, v in packages)
-        lines += [f"- {name}: {attribution}.", f"  Debian packages: {pk}. Licence: {licence}." + (f" {url}" if url else ""), ""]
+        lines += [f"- {name}: {attribution.rstrip('.')}.", f"  Debian packages: {pk}. Licence: {licence}." + (f" {url}" if url else ""), ""]
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -198,6 +198,10 @@ def convert_source(source: Source, root: Path, cache: Path, workers: int = 1, lo
             dst.parent.mkdir(exist_ok=True)
             shutil.copyfile(root / rec["lab"], dst)
             rec["lab"] = f"labels/{rec['id']}.lab"
+    keep = {f"{r['id']}.wav" for r in records}
+    for stale in tmp.glob("*.wav"):  # left by an earlier run of an older item list
+        if stale.name not in keep:
+            stale.unlink()
     meta = {"source": asdict(source), "records": records, "failed": failed,
             "seconds": round(sum(r["seconds"] for r in records), 1)}
     write_text_atomic(tmp / "records.json", json.dumps(meta, ensure_ascii=False, indent=0))

@@ -202,18 +202,20 @@ def fillets_items(root: Path) -> list[Item]:
 # ---------------------------------------------------------------- Asterisk core prompts
 
 def parse_asterisk_texts(text: str) -> dict[str, str]:
-    """`core-sounds-LL.txt`: `name: text` lines (`;` comments) -> {name: text}. Descriptions in
-    square brackets ('[this is a simple beep tone]') are not speech and are left out."""
+    """`core-sounds-LL.txt`: `name: text` lines (`;` comments) -> {name: text}. Notes in brackets
+    ('[this is a simple beep tone]', '<beep ascending>', '(simple tone sound plays)', '(emphase)')
+    describe the recording rather than say it and are removed (a few spoken asides go with them);
+    a prompt with nothing else, and the silence files, are left out."""
     out = {}
     for line in text.lstrip("\ufeff").splitlines():
         line = line.strip()
         if not line or line.startswith(";") or ":" not in line:
             continue
         name, _, said = line.partition(":")
-        said = said.strip()
-        said = re.sub(r"\[[^\]]*\]", " ", said).strip()
-        if name.strip() and said and re.search(r"\w", said):
-            out[name.strip()] = " ".join(said.split())
+        name = name.strip()
+        said = re.sub(r"\[[^\]]*\]|<[^>]*>|\([^)]*\)", " ", said).strip()
+        if name and not name.startswith("silence/") and re.search(r"\w", said):
+            out[name] = " ".join(said.split())
     return out
 
 
