@@ -207,8 +207,9 @@ def _fake_festvox(cache, n=3):
 
 
 class _StubAligner:
-    def __init__(self):
+    def __init__(self, identity="stub 1"):
         self.calls = 0
+        self.identity = identity
 
     def __call__(self, audio, sr, text, language):
         self.calls += 1
@@ -240,6 +241,9 @@ def test_whole_run_resumes_and_builds_a_corpus_dataset(tmp_path, monkeypatch):
     assert stub.calls == 3 and len(al["phones"]) == 3
     ralign.align_source(source, cache, "project", recs, stub, log=lambda m: None)
     assert stub.calls == 3  # aligned already
+    newer = _StubAligner("stub 2")  # a retrained aligner: its alignments replace the old ones
+    assert ralign.align_source(source, cache, "project", recs, newer, log=lambda m: None)["identity"] == "stub 2"
+    assert newer.calls == 3
 
     monkeypatch.setattr(rbuild, "project_aligner_available", lambda: True)
     out = tmp_path / "corpus-real"
@@ -292,6 +296,7 @@ def test_interrupted_runs_leave_nothing_half_written_and_resume(tmp_path, monkey
     part = path.with_name(path.name.replace(".json", ".jsonl.partial"))
     part.parent.mkdir(parents=True)
     part.write_text(json.dumps({"id": "ru_0001", "phones": [[0.0, 1.0, ""]]}) + "\n" + '{"id": "ru_0002", "pho')
+    part.with_name(part.name + ".identity").write_text(stub.identity)
     al = ralign.align_source(source, cache, "project", recs, stub, log=lambda m: None)
     assert stub.calls == 2 and set(al["phones"]) == {"ru_0001", "ru_0002", "ru_0003"} and not part.exists()
 
@@ -332,6 +337,8 @@ def test_failed_alignments_are_kept_and_retried_on_request(tmp_path):
 
     def failing(audio, sr, text, language):
         raise RuntimeError("no luck")
+
+    failing.identity = "stub 1"  # the same aligner as the stub below
 
     al = ralign.align_source(source, cache, "project", recs, failing, log=lambda m: None)
     assert set(al["failed"]) == {"ru_0001", "ru_0002"} and "no luck" in al["failed"]["ru_0001"]

@@ -116,10 +116,13 @@ def arpabet_of(phones: list[str]) -> list[str] | None:
 
 class _Pocketsphinx:
     def __init__(self):
+        from importlib.metadata import version
+
         from ..speech.align import Aligner
 
         self.aligner = Aligner()
         self.added: dict[str, str] = {}
+        self.identity = f"pocketsphinx {version('pocketsphinx')}"
 
     def _add_unknown_words(self, text: str, language: str) -> None:
         """Words pocketsphinx's dictionary lacks ('unmute', 'Waldo's') get espeak-ng's pronunciation."""
@@ -144,9 +147,13 @@ class _Pocketsphinx:
 
 class _Project:
     def __init__(self):
-        from ..aligner import load_aligner
+        import hashlib
+
+        from ..aligner import DEFAULT_CHECKPOINT, load_aligner
 
         self.aligner = load_aligner()
+        # Alignments by another checkpoint are stale: a retrained aligner re-aligns everything.
+        self.identity = "facepolicy.aligner " + hashlib.sha256(Path(DEFAULT_CHECKPOINT).read_bytes()).hexdigest()[:16]
 
     def __call__(self, audio: np.ndarray, sr: int, text: str, language: str):
         from .phones import transcript_phones
@@ -183,14 +190,25 @@ def align_source(source: Source, cache: Path, aligner: str, records: list[dict],
     Failures are kept (with their reason) and tried again only with `retry_failed`."""
     final = aligned_path(cache, aligner, source)
     done = load_alignments(cache, aligner, source)
+    partial = final.with_name(final.name.replace(".json", ".jsonl.partial"))
+    identity = getattr(align_fn, "identity", None)
+    if done is not None and done.get("identity") != identity:
+        log(f"realspeech: {source.name}: alignments by {done.get('identity')} are stale ({identity} now): aligning again")
+        done = None
+        final.unlink()
+        partial.unlink(missing_ok=True)
     wanted = {r["id"] for r in records}
     if done is not None and retry_failed and set(done["failed"]) & wanted:
         done = {**done, "failed": {k: v for k, v in done["failed"].items() if k not in wanted}}
     if done is not None and set(done["phones"]) | set(done["failed"]) >= wanted:
         log(f"realspeech: {source.name}: aligned with {aligner} already ({len(done['phones'])} utterances)")
         return done
-    partial = final.with_name(final.name.replace(".json", ".jsonl.partial"))
     partial.parent.mkdir(parents=True, exist_ok=True)
+    if partial.is_file() and not partial.with_name(partial.name + ".identity").is_file():
+        partial.unlink()
+    if partial.is_file() and partial.with_name(partial.name + ".identity").read_text() != str(identity):
+        partial.unlink()  # begun by another aligner version
+    write_text_atomic(partial.with_name(partial.name + ".identity"), str(identity))
     rows = {}
     if done is not None:  # aligned before for other languages or utterances: kept
         rows.update({i: {"id": i, "phones": p} for i, p in done["phones"].items()})
@@ -218,11 +236,12 @@ def align_source(source: Source, cache: Path, aligner: str, records: list[dict],
             rows[r["id"]] = row
             if (k + 1) % 100 == 0:
                 log(f"realspeech: {source.name}: {k + 1}/{len(todo)} aligned")
-    result = {"aligner": aligner, "source": source.name,
+    result = {"aligner": aligner, "identity": identity, "source": source.name,
               "phones": {i: r["phones"] for i, r in sorted(rows.items()) if "phones" in r},
               "failed": {i: r["error"] for i, r in sorted(rows.items()) if "error" in r}}
     write_text_atomic(final, json.dumps(result, ensure_ascii=False))
     os.remove(partial)
+    partial.with_name(partial.name + ".identity").unlink(missing_ok=True)
     log(f"realspeech: {source.name}: {len(result['phones'])} aligned with {aligner}, {len(result['failed'])} failed")
     return result
 
