@@ -209,7 +209,11 @@ def build(out: Path, sources: list[Source], cache: Path, aligner: str = "auto", 
         seconds = len(audio) / SAMPLE_RATE
         phones = _phones_cover(phones, seconds)
         rng = np.random.default_rng([seed, stable_int(r["speaker"]), 2, stable_int(r["id"])])
-        weights, visemes = animate(phones, audio, SAMPLE_RATE, FPS, styles[r["speaker"]], upper, rng)
+        try:
+            weights, visemes = animate(phones, audio, SAMPLE_RATE, FPS, styles[r["speaker"]], upper, rng)
+        except ValueError as exc:  # a phone the animation rules do not know: listed, not dropped silently
+            failed[f"{source.name}/{r['id']}"] = f"animation: {exc}"
+            continue
         if not np.all(np.isfinite(weights)):
             raise FloatingPointError(f"{seq_id}: non-finite weights")
         wav = tmp / "wav" / f"{seq_id}.wav"
