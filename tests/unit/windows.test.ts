@@ -3,12 +3,13 @@ import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import { validateManifest } from '../../src/core/manifest';
 import { StreamWindows } from '../../src/core/windows';
-import { loadGolden, MODEL_DIR } from './golden';
+import { MODEL_DIR } from './golden';
 
 const raw = JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8'));
 const manifest = validateManifest(JSON.parse(JSON.stringify(raw)), 'manifest.json');
 const w = new StreamWindows(manifest);
 
+// Against the Python reference: chunking.test.ts; step by step through the golden run: golden.test.ts.
 describe('the window arithmetic (src/core/windows.ts)', () => {
   it('is the manifest\'s own formulas, written out in its windows block', () => {
     // models/default spells them out: audio_window_start, samples_needed, frame_count.
@@ -31,13 +32,5 @@ describe('the window arithmetic (src/core/windows.ts)', () => {
     expect(w.lookaheadSamples).toBe(manifest.windows.lookahead_samples);
     // What it means: the first step's audio ends that far after its first emitted frame's time.
     expect(w.samplesNeeded(0) - Math.floor(manifest.sample_rate / manifest.fps)).toBe(w.lookaheadSamples);
-  });
-
-  it('places every step of the golden run where the Python reference did', () => {
-    const golden = loadGolden();
-    const steps = golden.index.stream.steps as { c: number; audio_window_start: number }[];
-    expect(steps.length).toBeGreaterThan(1);
-    for (const st of steps) expect(w.audioWindowStart(st.c)).toBe(st.audio_window_start);
-    expect(w.frameCount(golden.f32(golden.index.stream.audio as string).length)).toBe(golden.index.stream.n_frames);
   });
 });
