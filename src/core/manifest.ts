@@ -8,7 +8,6 @@ import { StreamWindows } from './windows';
  * Versions 1 and 2 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
  * `windows.lookahead_samples`). The `config` block is provenance only: nothing here reads it.
  */
-export const SCHEMA_VERSION = 2;
 export const SCHEMA_VERSIONS_READ = [1, 2];
 
 export interface TensorSpec {

@@ -78,11 +78,6 @@ export class AnimationRecord {
     return this.frames.slice();
   }
 
-  /** Frames whose ARKit weights are solved already. */
-  get solvedCount(): number {
-    return this.solved.length;
-  }
-
   /**
    * ARKit weights of every frame, solving only the ones not solved yet. Each solve starts from
    * the previous frame's weights, which converges in fewer sweeps (same optimum).

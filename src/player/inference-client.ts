@@ -24,8 +24,7 @@ export class InferenceClient {
   private nextSelfTest = 1;
   private selfTests = new Map<number, (r: SelfTestResult) => void>();
   info?: BackendInfo;
-  events: InferenceEvents = {};
-  /** More receivers besides `events`, e.g. one per face sharing this worker. */
+  /** The receivers of worker events: one per face sharing this worker. */
   private listeners = new Set<InferenceEvents>();
 
   private constructor(worker: Worker) {
@@ -65,7 +64,7 @@ export class InferenceClient {
   }
 
   private dispatch(m: FromWorker): void {
-    const receivers = [this.events, ...this.listeners];
+    const receivers = [...this.listeners];
     switch (m.type) {
       case 'frames': for (const r of receivers) r.frames?.(m); break;
       case 'done': for (const r of receivers) r.done?.(m); break;

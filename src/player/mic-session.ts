@@ -57,11 +57,6 @@ export class MicSession {
     return this.mic?.deviceLabel ?? '';
   }
 
-  /** Seconds of audio captured so far. */
-  get capturedSeconds(): number {
-    return this.captured / this.manifest.sample_rate;
-  }
-
   private onSamples(samples: Float32Array): void {
     if (this.stopped) return;
     const now = performance.now() / 1000;
