@@ -80,7 +80,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
 
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
     # Each step's emitted frames are not stored apart (the model folder has a size budget).
-    runtime = OnnxRuntime.from_graphs(folder, torch_rt.contract, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
+    runtime = OnnxRuntime(folder, 1, torch_rt.contract, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
     steps = [{"c": s["c"], "audio_window_start": int(audio_window_start(cfg, s["c"])),

@@ -11,32 +11,25 @@ from .manifest import GRAPHS, Contract, ManifestError, read_manifest
 
 
 class OnnxRuntime:
-    """The three ONNX graphs of a model folder (onnxruntime, CPU)."""
+    """The three ONNX graphs of a model folder (onnxruntime, CPU), read through its manifest; or,
+    with `contract`, `template` and `files` given, graphs that have no manifest yet (while an
+    export writes its golden vectors)."""
 
-    def __init__(self, folder: str | Path, threads: int = 2):
+    def __init__(self, folder: str | Path, threads: int = 2, contract: Contract | None = None,
+                 template: np.ndarray | None = None, files: dict[str, str] | None = None):
+        import onnxruntime as ort
+
         from ..template import load_template
 
         folder = Path(folder)
-        manifest = read_manifest(folder)
-        contract = Contract.from_manifest(manifest, str(folder / "manifest.json"))
-        template = load_template(folder / manifest["template"]["file"]).neutral
-        if template.shape != (contract.vertex_count, 3):
-            raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {contract.vertex_count}")
-        self._open(folder, contract, template, {g: manifest["graphs"][g]["file"] for g in GRAPHS}, threads)
-        self.manifest = manifest
-
-    @classmethod
-    def from_graphs(cls, folder: str | Path, contract: Contract, template: np.ndarray, files: dict[str, str],
-                    threads: int = 1) -> "OnnxRuntime":
-        """Graphs that have no manifest yet (while an export writes its golden vectors)."""
-        rt = cls.__new__(cls)
-        rt._open(Path(folder), contract, template, files, threads)
-        rt.manifest = None
-        return rt
-
-    def _open(self, folder: Path, contract: Contract, template: np.ndarray, files: dict[str, str], threads: int) -> None:
-        import onnxruntime as ort
-
+        self.manifest = None
+        if contract is None:
+            self.manifest = read_manifest(folder)
+            contract = Contract.from_manifest(self.manifest, str(folder / "manifest.json"))
+            template = load_template(folder / self.manifest["template"]["file"]).neutral
+            if template.shape != (contract.vertex_count, 3):
+                raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {contract.vertex_count}")
+            files = {g: self.manifest["graphs"][g]["file"] for g in GRAPHS}
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
