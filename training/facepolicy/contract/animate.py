@@ -10,14 +10,14 @@ import argparse
 import os
 from pathlib import Path
 
+from .stream import add_sampling_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("audio", help="input audio file")
     p.add_argument("-o", "--out", required=True, help="output .npz")
     p.add_argument("--model", default="models/default", help="exported model folder")
-    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the manifest's)")
-    p.add_argument("--initial-noise-scale", type=float, default=None,
-                   help="standard deviation of DDIM's starting sample (default: the manifest's)")
+    add_sampling_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
 

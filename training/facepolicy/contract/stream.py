@@ -101,6 +101,13 @@ class PolicyStream:
         return frames
 
 
+def add_sampling_arguments(p) -> None:
+    """--ddim-steps and --initial-noise-scale of a command that runs the loop (argparse)."""
+    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--initial-noise-scale", type=float, default=None,
+                   help="standard deviation of DDIM's starting sample (default: the model's)")
+
+
 def run_stream(runtime: PolicyRuntime, audio: np.ndarray, ddim_steps: int | None = None, noise: Noise | None = None,
                record: bool = False, n_frames: int | None = None,
                initial_noise_scale: float | None = None) -> StreamResult:

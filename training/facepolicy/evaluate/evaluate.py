@@ -9,23 +9,21 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..contract.stream import add_sampling_arguments
 from ..cores import passive_omp_wait
+from .sources import add_source_arguments
 
 UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm², abs)", 1e6),
          "ufve": ("UFVE (mm)", 1e3), "lip_jerk": ("lip jerk (m/s³)", 1.0)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--model", help="exported model folder (runs the ONNX graphs with onnxruntime)")
-    src.add_argument("--checkpoint", help="training checkpoint (runs the PyTorch model, EMA weights)")
+    add_source_arguments(p)
+    add_sampling_arguments(p)
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
     p.add_argument("--stride", type=int, default=1, help="evaluate every Nth sequence (a quick, still mixed subset)")
-    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the model's)")
-    p.add_argument("--initial-noise-scale", type=float, default=None,
-                   help="standard deviation of DDIM's starting sample (default: the model's)")
     p.add_argument("--template", default=None,
                    help="template folder for the jawOpen heuristic (default: the model's or the shipped head)")
     p.add_argument("--fit-sequences", type=int, default=60, help="training sequences used to fit the heuristic")

@@ -47,8 +47,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract.stream import add_sampling_arguments
 from .conditions import CONDITIONS, RealVoiceError, condition_audio
 from .lip_gap import CLOSED_MM, is_bilabial, pooled, rest_measures, silence_dynamics, word_measures
+from .sources import add_source_arguments
 
 SETTLE_S = 0.5
 # The loudness -> jawOpen heuristic as `facepolicy eval` fitted it on data/corpus-default's
@@ -310,20 +312,16 @@ def markdown(result: dict) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--model", help="exported model folder (ONNX graphs on onnxruntime)")
-    src.add_argument("--checkpoint", help="training checkpoint (PyTorch model, EMA weights)")
+    add_source_arguments(p)
+    add_sampling_arguments(p)
     p.add_argument("--words", default=None, help="folder of real recorded words (default: ktuberling-data's English words)")
     p.add_argument("--template", default=None, help="template folder, for a checkpoint trained on another head")
     p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
                    help=f"subset of the conditions (default all: {'; '.join(CONDITIONS)})")
     p.add_argument("--limit", type=int, default=None, help="only the first N words")
-    p.add_argument("--ddim-steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-baselines", action="store_true")
-    p.add_argument("--initial-noise-scale", type=float, default=None,
-                   help="standard deviation of the diffusion's starting sample (default: the model's own)")
     p.add_argument("--json", default=None, help="write all numbers to this JSON file")
     p.add_argument("--figure", default=None, help="write a PNG of the lip-gap tracks of a few words")
 

@@ -6,6 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def add_source_arguments(p) -> None:
+    """--model FOLDER | --checkpoint FILE, one of them required (argparse)."""
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", help="exported model folder (its ONNX graphs on onnxruntime)")
+    src.add_argument("--checkpoint", help="training checkpoint (the PyTorch model, EMA weights)")
+
+
 def open_policy(source: str | Path, threads: int = 1):
     """(runtime, kind): kind 'onnx' for a model folder, 'checkpoint' for a checkpoint file."""
     source = Path(source)
