@@ -86,17 +86,17 @@ player.addEventListener('ready', ({ detail }) => {
   hook.loseGpuDevice = () => player.loseGpuDevice();
 });
 player.addEventListener('step', ({ detail: e }) => {
+  hook.framesReceived = e.first + e.frames;
   hook.steps.push({ ms: e.stepMs, rtf: e.realTimeFactor });
   ui.latency.textContent = `${e.stepMs.toFixed(0)} ms`;
   ui.rtf.textContent = e.realTimeFactor.toFixed(2);
+  const frames = player.recorded?.frameCount ?? 0;
+  hook.animationFrames = frames;
+  setExportButtons(frames > 1, frames > 1 && !!player.recorded?.audio);
 });
 player.addEventListener('frame', ({ detail: f }) => {
   if (f.index < 1e6) hook.frameOpenings[f.index] = meter!.opening(f.vertices);
-  hook.framesReceived = f.index + 1;
-  const record = player.recorded;
-  hook.animationFrames = record?.frameCount ?? 0;
   hook.arkitMs = player.arkitMs;
-  setExportButtons((record?.frameCount ?? 0) > 1, (record?.frameCount ?? 0) > 1 && !!record?.audio);
 });
 player.addEventListener('status', ({ detail: st }) => {
   if (st.source === 'mic') {
