@@ -156,3 +156,8 @@ def test_tiny_model_trains_and_aligns(tiny_corpus, tmp_path):
 
     assert [p for *_, p in aligner.align(resample_poly(audio, 1, 2), 8000, phones) if p] == [p for p in phones if p]
     assert json.loads(json.dumps(result))  # plain floats and strings
+    # One pass of Viterbi training's first half: aligned utterances become training examples.
+    from facepolicy.aligner.refine import align_all
+
+    kept, stats = align_all(aligner, [(u.id, audio, phones)], keep=1.0)
+    assert stats["kept"] == 1 and [p for *_, p in kept[0].phones if p] == [p for p in phones if p]

@@ -31,7 +31,10 @@ class AlignerError(RuntimeError):
 
 
 class Aligner:
-    def __init__(self, model: FrameClassifier, log_prior: np.ndarray, prior_scale: float = 0.3, min_frames: int = 2,
+    # Defaults as `facepolicy aligner check` chose them on festvox-ru's dev utterances: scores are
+    # log posterior - 0.8 log prior, and a phone lasts at least 50 ms (its states share them), which
+    # cut the gross errors more than it cost the short phones. A checkpoint may carry its own.
+    def __init__(self, model: FrameClassifier, log_prior: np.ndarray, prior_scale: float = 0.8, min_frames: int = 5,
                  stop_onsets: bool = False):
         self.model = model.eval()
         self.log_prior = np.asarray(log_prior, np.float64)

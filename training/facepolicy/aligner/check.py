@@ -106,28 +106,37 @@ def synthetic_items(data: str, limit: int | None):
 
 
 def tune(aligner: Aligner, dev: list, log=print) -> dict:
-    """Prior scale, minimum phone duration and the stop-onset correction, by the mean boundary
-    error on festvox-ru's dev utterances (posteriors computed once)."""
+    """Prior scale and minimum phone duration by the mean boundary error on festvox-ru's dev
+    utterances, then the stop-onset correction tried at the best of them (posteriors computed once)."""
     post = [aligner.log_posteriors(a, 16000) for a, _ in dev]
-    best = None
     rows = []
-    for prior_scale in (0.0, 0.3, 0.6, 1.0):
-        for min_frames in (1, 2, 3):
-            for stop_onsets in (False, True):
-                aligner.prior_scale, aligner.min_frames, aligner.stop_onsets = prior_scale, min_frames, stop_onsets
-                s = summary(evaluate(aligner, dev, post))
-                rows.append({"prior_scale": prior_scale, "min_frames": min_frames, "stop_onsets": stop_onsets, **s})
-                if best is None or s["mean_ms"] < best[1]["mean_ms"]:
-                    best = ({"prior_scale": prior_scale, "min_frames": min_frames, "stop_onsets": stop_onsets}, s)
-    aligner.prior_scale, aligner.min_frames, aligner.stop_onsets = (best[0][k] for k in ("prior_scale", "min_frames", "stop_onsets"))
-    log(f"aligner check: settings chosen on festvox-ru dev: {best[0]} ({best[1]['mean_ms']} ms mean)")
-    return {"chosen": best[0], "grid": rows}
+
+    def trial(prior_scale: float, min_frames: int, stop_onsets: bool) -> dict:
+        aligner.prior_scale, aligner.min_frames, aligner.stop_onsets = prior_scale, min_frames, stop_onsets
+        row = {"prior_scale": prior_scale, "min_frames": min_frames, "stop_onsets": stop_onsets,
+               **summary(evaluate(aligner, dev, post))}
+        rows.append(row)
+        return row
+
+    for prior_scale in (0.4, 0.8, 1.2):
+        for min_frames in (2, 3, 4, 5):
+            trial(prior_scale, min_frames, False)
+    best = min(rows, key=lambda r: r["mean_ms"])
+    with_stops = trial(best["prior_scale"], best["min_frames"], True)
+    if with_stops["mean_ms"] < best["mean_ms"]:
+        best = with_stops
+    chosen = {k: best[k] for k in ("prior_scale", "min_frames", "stop_onsets")}
+    aligner.prior_scale, aligner.min_frames, aligner.stop_onsets = chosen["prior_scale"], chosen["min_frames"], chosen["stop_onsets"]
+    log(f"aligner check: settings chosen on festvox-ru dev: {chosen} ({best['mean_ms']} ms mean)")
+    return {"chosen": chosen, "grid": rows}
 
 
 def run_check(args: argparse.Namespace, log=print) -> int:
     torch.set_num_threads(args.threads)
     path = Path(args.checkpoint) if args.checkpoint else None
-    aligner = load_aligner(path)
+    overrides = {k: v for k, v in (("min_frames", getattr(args, "min_frames", None)),
+                                   ("prior_scale", getattr(args, "prior_scale", None))) if v is not None}
+    aligner = load_aligner(path, **overrides)
     only = set(args.only or ["festvox-ru", "english", "synthetic"])
     result: dict = {"checkpoint": str(path or "default"), "checks": {}}
     t0 = time.time()

@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--no-tune", dest="tune", action="store_false",
                    help="keep the checkpoint's alignment settings instead of choosing them on festvox-ru's dev part")
+    c.add_argument("--min-frames", type=int, default=None, help="override the minimum phone duration (frames of 10 ms)")
+    c.add_argument("--prior-scale", type=float, default=None, help="override the prior scale")
     c.add_argument("--save-settings", action="store_true", help="store the chosen alignment settings in the checkpoint")
     r = sub.add_parser("refine", help="Viterbi training on real speech: align, fine-tune on the alignments, repeat")
     r.add_argument("--init", default=None, help="checkpoint to start from (default data/aligner/aligner.pt)")

@@ -19,6 +19,9 @@ from .align import REPO, to_16k
 
 DEBS = REPO / "data" / "cache" / "realspeech" / "debs"
 SOURCES = REPO / "data" / "aligner" / "sources"
+# 16 kHz WAVs `facepolicy realspeech convert` made (silence at the ends trimmed): read when there,
+# since decoding each G.722 file with ffmpeg is slow on a busy machine.
+CONVERTED = REPO / "data" / "cache" / "realspeech" / "converted"
 FESTVOX_DIR = "usr/share/festival/voices/russian/msu_ru_nsh_clunits"
 # festvox-ru's msu_ru phone set (festvox/msu_ru_nsh_phoneset.scm) in IPA: doubled letters are
 # the soft (palatalised) consonants; aa..uu stressed vowels, a e i y u reduced, ae ay ur twice reduced.
@@ -119,7 +122,11 @@ def asterisk(lang: str, limit: int | None = None, min_words: int = 1) -> list[Re
     out = []
     for name in sorted(texts):
         f = audio_root / f"{name}.g722"
-        if f.is_file():
+        wav = CONVERTED / f"asterisk-{lang}" / (re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") + ".wav")
+        if wav.is_file():
+            audio, sr = sf.read(wav, dtype="float32", always_2d=False)
+            out.append(RealUtterance(f"asterisk-{lang}/{name}", ESPEAK_VOICE[lang], to_16k(audio, sr), texts[name]))
+        elif f.is_file():
             out.append(RealUtterance(f"asterisk-{lang}/{name}", ESPEAK_VOICE[lang], decode_g722(f), texts[name]))
             if limit is not None and len(out) >= limit:
                 break
