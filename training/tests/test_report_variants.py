@@ -1,4 +1,4 @@
-"""The ablation options the report trains (policy/config.py fields whose defaults are the paper's
+"""The ablation options the report trains (model/config.py fields whose defaults are the paper's
 model): each changes exactly what it says, and a perfect prediction still reconstructs the truth."""
 import numpy as np
 import pytest

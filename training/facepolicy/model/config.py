@@ -34,7 +34,7 @@ class ModelConfig:
     hubert_frozen: bool = True
     whisper_frozen: bool = True
     # Round Whisper's pretrained weights to int8 (per output channel) when it is loaded, so the
-    # policy trains on the same features the int8-stored export computes (int8_weights.py).
+    # policy trains on the same features the int8-stored export computes (rounding.py).
     whisper_int8: bool = False
     audio_left: int = 2400  # samples of context before the horizon's first frame
     audio_right: int = 2400  # samples of look-ahead after the horizon's last frame

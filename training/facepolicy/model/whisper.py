@@ -11,7 +11,7 @@ maximum and scaled by (x + 4) / 4. Then conv1/conv2 with GELU (the second one ha
 rate to 50 fps), sinusoidal positions 0..n-1, four pre-LayerNorm transformer blocks and a final
 LayerNorm. Whisper was trained on 30 s inputs; here it sees exactly the policy step's window, and
 its features depend on where in the window a sound falls, so the model must be trained on the
-same windowing the runtime uses (it is: batches.py cuts training windows with windows.py).
+same windowing the runtime uses (it is: training/batches.py cuts them with contract/windows.py).
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Training examples: one policy step cut from a sequence with exactly the runtime's windowing
-(windows.py), and a pool of augmented sequences that batches are drawn from (augmenting a
+(contract/windows.py), and a pool of augmented sequences that batches are drawn from (augmenting a
 sequence costs more than a training step, so each augmented copy serves several batches)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from ..contract.windows import audio_window, first_horizon_frame, padded_states
 
 def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vertices: np.ndarray,
                  visemes: np.ndarray | None, c: int) -> dict[str, np.ndarray]:
-    """The training example of the policy step at current frame c (see windows.py)."""
+    """The training example of the policy step at current frame c (see contract/windows.py)."""
     n0 = first_horizon_frame(cfg, c)
     # x^{n_0} .. x^{n_0 + H}: the observed history, then the states the horizon's actions reach.
     states = padded_states(vertices, template, n0, cfg.horizon + 1)
