@@ -85,6 +85,14 @@ async function handle(msg: ToWorker): Promise<void> {
       case 'lose-gpu-device':
         gpuDevice?.destroy();
         break;
+      case 'ping':
+        post({ type: 'pong' });
+        break;
+      case 'test-crash':
+        if (msg.how === 'throw') setTimeout(() => { throw new Error('test crash: an uncaught error in the worker'); });
+        else if (msg.how === 'close') (self as unknown as { close(): void }).close();
+        else for (const t0 = Date.now(); Date.now() - t0 < 3_600_000;) { /* hang */ }
+        break;
     }
   } catch (e) {
     const err = toFacePolicyError(e, 'inference-failed', 'The inference worker failed');

@@ -16,6 +16,8 @@ export type FacePolicyErrorCode =
   | 'mic-failed'
   | 'webgpu-lost'
   | 'inference-failed'
+  | 'worker-died'
+  | 'worker-hung'
   | 'golden-mismatch'
   | 'export-failed'
   | 'recording-unsupported';

@@ -37,7 +37,11 @@ export type ToWorker =
   /** Runs the model's golden streaming case on the current backend (a self-test of this browser). */
   | { type: 'selftest'; id: number; golden: GoldenStream }
   /** Destroys the WebGPU device, exactly what a lost GPU does to a running session (tests). */
-  | { type: 'lose-gpu-device' };
+  | { type: 'lose-gpu-device' }
+  /** Liveness check: the worker answers `pong` (the page restarts a worker that stays silent). */
+  | { type: 'ping' }
+  /** Tests only: fail as a real fault would (an uncaught error, the worker closing, a hang). */
+  | { type: 'test-crash'; how: 'throw' | 'close' | 'hang' };
 
 /** The golden streaming run of a model folder (models/<name>/golden), as the worker needs it. */
 export interface GoldenStream {
@@ -107,4 +111,5 @@ export type FromWorker =
   /** Every frame of an ended stream has been sent. */
   | { type: 'done'; stream: number; frames: number; clampedActions: number }
   | { type: 'selftest'; id: number; result: SelfTestResult }
+  | { type: 'pong' }
   | { type: 'error'; code: FacePolicyErrorCode; message: string; stream?: number; fatal: boolean };

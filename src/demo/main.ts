@@ -28,7 +28,7 @@ const hook = new TestHook();
 const plot = new LivePlot(ui.plot, 240, ' mm');
 // The app build bundles onnxruntime-web with its worker; the KTX2 transcoder is served at /vendor/basis/.
 const player = new FacePlayer(ui.canvas, {
-  backend, threads: Number(params.get('threads') ?? 0) || 0, assetsBase: `${import.meta.env.BASE_URL}vendor/`, bundledOrt: true,
+  backend, threads: Number(params.get('threads') ?? 0) || 0, workerHangMs: Number(params.get('workerHangMs') ?? 0) || undefined, assetsBase: `${import.meta.env.BASE_URL}vendor/`, bundledOrt: true,
 });
 let meter: MouthMeter | undefined;
 /** Counts this page's play requests: only the latest one updates the page. */
@@ -84,6 +84,7 @@ player.addEventListener('ready', ({ detail }) => {
   Object.assign(hook, { ready: true, vertexCount: detail.vertexCount, fps: detail.fps, loadMs: player.loadMs ?? null });
   hook.selfTest = () => player.selfTest();
   hook.loseGpuDevice = () => player.loseGpuDevice();
+  hook.crashWorker = (how) => player.crashWorker(how);
 });
 player.addEventListener('step', ({ detail: e }) => {
   hook.framesReceived = e.first + e.frames;

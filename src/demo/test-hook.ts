@@ -37,6 +37,8 @@ export class TestHook {
   private latest: Float32Array | null = null;
   selfTest: () => Promise<SelfTestResult> = () => Promise.reject(new Error('not ready'));
   loseGpuDevice: () => void = () => {};
+  /** Makes the inference worker fail (tests of its restart): an uncaught error, close(), a hang. */
+  crashWorker: (how: 'throw' | 'close' | 'hang') => void = () => {};
 
   reset(): void {
     this.framesReceived = 0;

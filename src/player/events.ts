@@ -15,6 +15,8 @@ export interface FaceOptions {
    * there is no ort/ folder under `assetsBase`.
    */
   bundledOrt?: boolean;
+  /** @internal Milliseconds of silence after which the inference worker counts as hung (tests); default 30 s. */
+  workerHangMs?: number;
   /** DDIM steps per policy step (default: the model's own default). */
   ddimSteps?: number;
   backend?: BackendPreference;

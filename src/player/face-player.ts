@@ -164,7 +164,7 @@ export class FacePlayer extends EventTarget {
     const base = new URL(modelUrl.endsWith('/') ? modelUrl : `${modelUrl}/`, document.baseURI).href;
     const assetsBase = new URL(this.options.assetsBase ?? defaultAssetsBase(), document.baseURI).href;
     const wasmPaths = this.options.bundledOrt ? undefined : new URL('ort/', assetsBase).href;
-    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, wasmPaths }, this.onProgress);
+    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, wasmPaths, workerHangMs: this.options.workerHangMs }, this.onProgress);
     this.shared = shared;
     try {
       const t0 = performance.now();
@@ -204,7 +204,9 @@ export class FacePlayer extends EventTarget {
         backend: (info) => this.fire('backend', info),
         error: (e) => {
           if (e.stream !== undefined && e.stream !== this.session?.streamId) return;
-          this.fire('error', { code: e.code, message: e.message });
+          // A dead worker takes the session down with it: say what was playing.
+          const playing = e.stream !== undefined && (e.code === 'worker-died' || e.code === 'worker-hung') ? this.recording?.source : undefined;
+          this.fire('error', { code: e.code, message: playing ? `Playing ${playing} stopped: ${e.message}` : e.message });
           if (e.stream !== undefined) this.stop();
         },
       });
@@ -376,6 +378,11 @@ export class FacePlayer extends EventTarget {
   async selfTest(): Promise<SelfTestResult> {
     await this.loaded();
     return this.client!.selfTest(await loadGoldenStream(this.model!));
+  }
+
+  /** @internal Makes the inference worker crash, close itself or hang (tests of its restart). */
+  crashWorker(how: 'throw' | 'close' | 'hang'): void {
+    this.client?.crashWorker(how);
   }
 
   /** @internal Destroys the worker's WebGPU device, as a GPU reset would (tests of the fallback). */

@@ -11,6 +11,8 @@ export interface ModelRequest {
   threads: number;
   /** URL prefix of onnxruntime-web's .mjs/.wasm files; undefined: next to the worker (bundled). */
   wasmPaths?: string;
+  /** @internal Silence (ms) after which the worker counts as hung (tests); default 30 s. */
+  workerHangMs?: number;
 }
 
 interface Entry {
@@ -27,7 +29,7 @@ interface Entry {
  */
 const entries = new Map<string, Entry>();
 
-const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.wasmPaths]);
+const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.wasmPaths, r.workerHangMs]);
 
 export class SharedModel {
   private released = false;
@@ -71,6 +73,7 @@ export class SharedModel {
         backend: this.request.backend,
         threads: this.request.threads,
         wasmPaths: this.request.wasmPaths,
+        hangMs: this.request.workerHangMs,
       }));
       e.client.catch(() => { if (entries.get(this.key) === e) entries.delete(this.key); });
     }

@@ -14,7 +14,7 @@ export const manifestJson = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'ma
 export const fakeDevice = ['--use-fake-device-for-media-stream', `--use-file-for-fake-audio-capture=${fixture('speech_48k.wav')}`];
 
 /** The plain data of window.__facepolicy, as the tests read it. */
-export type Hook = Omit<TestHook, 'selfTest' | 'loseGpuDevice' | 'vertices' | 'reset' | 'onDisplayed' | 'onSampled'>;
+export type Hook = Omit<TestHook, 'selfTest' | 'loseGpuDevice' | 'crashWorker' | 'vertices' | 'reset' | 'onDisplayed' | 'onSampled'>;
 
 export async function hook(page: Page): Promise<Hook> {
   return page.evaluate(() => {
