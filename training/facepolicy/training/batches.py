@@ -38,14 +38,16 @@ def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vert
 class SequencePool:
     """A fixed number of (augmented) sequences; `refresh` swaps a few for new draws."""
 
-    def __init__(self, load, ids: list[str], size: int, rng: np.random.Generator):
+    def __init__(self, load, ids: list[str], size: int, rng: np.random.Generator, weights: np.ndarray | None = None):
         if not ids:
             raise ValueError("no training sequences: the split is empty")
-        self.load, self.ids, self.rng = load, ids, rng
+        self.load, self.ids, self.rng, self.weights = load, ids, rng, weights
         self.items = [self._draw() for _ in range(min(size, max(len(ids), 1) * 4))]
 
     def _draw(self):
-        return self.load(self.ids[int(self.rng.integers(len(self.ids)))], self.rng)
+        # Uniform draws use integers(), as they always did, so that unmixed recipes replay exactly.
+        i = self.rng.integers(len(self.ids)) if self.weights is None else self.rng.choice(len(self.ids), p=self.weights)
+        return self.load(self.ids[int(i)], self.rng)
 
     def refresh(self, count: int) -> None:
         for _ in range(count):

@@ -10,6 +10,9 @@ from dataclasses import asdict, dataclass, field, fields
 class TrainConfig:
     data: str = field(metadata={"help": "dataset folder (generated corpus, VOCASET or BIWI layout)", "required": True})
     out: str = field(metadata={"help": "run folder for checkpoints and logs, e.g. runs/default", "required": True})
+    data_mix: str = field(default="", metadata={
+        "help": "more corpora drawn beside --data, each with its share of the drawn training sequences, "
+                "e.g. data/corpus-real=0.3 (the --data corpus takes the rest)"})
     # ModelConfig overrides of this run (the CLI reads them from the JSON file --config).
     model: dict = field(default_factory=dict)
     resume: bool = field(default=False, metadata={"help": "continue from <out>/last.pt"})

@@ -39,15 +39,17 @@ def run(args) -> int:
 
     passive_omp_wait()
     from ..datasets import open_dataset
+    from ..datasets.mixture import open_mixture
 
     tc = from_args(args)
-    return train(open_dataset(tc.data), tc)
+    return train(open_mixture(tc.data, tc.data_mix) if tc.data_mix else open_dataset(tc.data), tc)
 
 
 def training_info(tc: TrainConfig, cfg, step: int, trained_s: float, final_val: dict | None) -> dict:
     """The manifest's `training` block: what this run did."""
     schedule = f"cosine over the {tc.minutes:g}-minute training-time budget" if tc.minutes else f"cosine over {tc.steps} steps"
-    info = {"data": tc.data, "steps": step, "trained_minutes": round(trained_s / 60, 1), "batch_size": tc.batch_size,
+    info = {"data": tc.data, **({"data_mix": tc.data_mix} if tc.data_mix else {}),
+            "steps": step, "trained_minutes": round(trained_s / 60, 1), "batch_size": tc.batch_size,
             "lr": [tc.lr, tc.lr_min], "schedule": f"linear warmup {tc.warmup} steps, {schedule}",
             "ema_decay": tc.ema_decay, "viseme_weight": tc.viseme_weight, "augment": tc.augment,
             "silence_pad": tc.silence_pad, "state_noise": tc.state_noise, "seed": tc.seed,
@@ -165,7 +167,8 @@ def train(ds, tc: TrainConfig) -> int:
             seq = pad_with_silence(seq, r, ds.template, sample_rate=ds.sample_rate, fps=ds.fps)
         return augment(seq, r) if r.random() < tc.augment else seq
 
-    pool = SequencePool(load, train_ids, tc.pool, rng)
+    draw_weights = ds.draw_weights("train") if hasattr(ds, "draw_weights") else None
+    pool = SequencePool(load, train_ids, tc.pool, rng, draw_weights)
     batches: queue.Queue = queue.Queue(maxsize=4)
     stop = threading.Event()
 
