@@ -241,6 +241,13 @@ def test_whole_run_resumes_and_builds_a_corpus_dataset(tmp_path, monkeypatch):
     assert stub.calls == 3 and len(al["phones"]) == 3
     ralign.align_source(source, cache, "project", recs, stub, log=lambda m: None)
     assert stub.calls == 3  # aligned already
+    class Dying(_StubAligner):
+        def __call__(self, *a):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):  # a re-alignment cut short keeps the old alignments
+        ralign.align_source(source, cache, "project", recs, Dying("stub 2"), log=lambda m: None)
+    assert ralign.load_alignments(cache, "project", source)["identity"] == "stub 1"
     newer = _StubAligner("stub 2")  # a retrained aligner: its alignments replace the old ones
     assert ralign.align_source(source, cache, "project", recs, newer, log=lambda m: None)["identity"] == "stub 2"
     assert newer.calls == 3

@@ -193,10 +193,9 @@ def align_source(source: Source, cache: Path, aligner: str, records: list[dict],
     partial = final.with_name(final.name.replace(".json", ".jsonl.partial"))
     identity = getattr(align_fn, "identity", None)
     if done is not None and done.get("identity") != identity:
+        # Kept until the new ones are complete: an interrupted re-alignment loses nothing.
         log(f"realspeech: {source.name}: alignments by {done.get('identity')} are stale ({identity} now): aligning again")
         done = None
-        final.unlink()
-        partial.unlink(missing_ok=True)
     wanted = {r["id"] for r in records}
     if done is not None and retry_failed and set(done["failed"]) & wanted:
         done = {**done, "failed": {k: v for k, v in done["failed"].items() if k not in wanted}}
