@@ -1,4 +1,5 @@
 import { FacePolicyError } from './errors';
+import { modelPathProblem } from './model-paths';
 import { StreamWindows } from './windows';
 
 /**
@@ -56,7 +57,7 @@ export interface Manifest {
     timesteps: Record<string, number[]>;
   };
   graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec };
-  template: { file: string; mesh: string; sha256: string };
+  template: { file: string; mesh: string; sha256?: string };
   regions: { lip: number[]; upper_face: number[] };
   golden?: { file: string };
   files: Record<string, string>;
@@ -130,14 +131,30 @@ export function validateManifest(raw: unknown, url: string): Manifest {
       fail(`regions.${region} must be a non-empty list of vertex indices below vertex_count`);
     }
   }
+  // Every file the manifest names must lie inside the model folder (src/core/model-paths.ts).
+  const paths: [string, unknown][] = [
+    ...GRAPH_NAMES.filter((g) => m.graphs?.[g]).map((g): [string, unknown] => [`graphs.${g}.file`, m.graphs[g].file]),
+    ['template.file', t?.file],
+    ...(m.golden !== undefined ? [['golden.file', m.golden?.file] as [string, unknown]] : []),
+  ];
+  if (typeof m.files === 'object' && m.files !== null) for (const f of Object.keys(m.files)) paths.push([`files key`, f]);
+  for (const [field, value] of paths) {
+    const p = modelPathProblem(value);
+    if (p) fail(`${field} is ${JSON.stringify(value)}, which ${p}: a model folder's files must be plain relative paths inside the folder`);
+  }
+  const hex = (x: unknown) => typeof x === 'string' && /^[0-9a-f]{64}$/.test(x);
   if (typeof m.files !== 'object' || m.files === null) fail('files (sha256 of every file) is missing');
   else {
-    const needed = [...GRAPH_NAMES.map((g) => m.graphs?.[g]?.file), t?.file].filter((f): f is string => typeof f === 'string');
+    const needed = GRAPH_NAMES.map((g) => m.graphs?.[g]?.file).filter((f): f is string => typeof f === 'string');
     for (const f of needed) {
-      if (!/^[0-9a-f]{64}$/.test(m.files[f] ?? '')) fail(`files has no sha256 for ${f}`);
+      if (!hex(m.files[f])) fail(`files has no sha256 for ${f}`);
     }
-    if (t?.sha256 && m.files[t.file] && t.sha256 !== m.files[t.file]) fail('template.sha256 disagrees with files[template.file]');
-    for (const f of Object.keys(m.files)) if (f.includes('..') || f.startsWith('/')) fail(`files lists a path outside the model folder: ${f}`);
+    if (t && typeof t.file === 'string') {
+      // The template's hash is required: template.sha256, or files[template.file].
+      if (t.sha256 !== undefined && !hex(t.sha256)) fail(`template.sha256 is ${JSON.stringify(t.sha256)}, not a sha256 (64 hex digits)`);
+      else if (!hex(t.sha256) && !hex(m.files[t.file])) fail(`the template ${t.file} has no sha256 (template.sha256 or files["${t.file}"]): every file is checked before use`);
+      if (hex(t.sha256) && m.files[t.file] !== undefined && t.sha256 !== m.files[t.file]) fail('template.sha256 disagrees with files[template.file]');
+    }
   }
   if (problems.length) {
     throw new FacePolicyError('manifest-invalid',
@@ -204,6 +221,11 @@ function validateGraphs(m: Manifest, fail: (msg: string) => void): void {
       }
     }
   }
+}
+
+/** The template's sha256 (template.sha256, else files[template.file]; validateManifest requires one). */
+export function templateSha256(m: Manifest): string {
+  return m.template.sha256 ?? m.files[m.template.file];
 }
 
 /** The DDIM step counts this model supports, ascending. */

@@ -23,7 +23,7 @@ const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
 
 /**
  * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
- * root. Attributes: model, src, autoplay, assets (base URL of the library's runtime files),
+ * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin), assets (base URL of the library's runtime files),
  * steps, backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
  * camera-distance, camera-fov. Events (on the element): progress, ready, backend, frame, error, end.
  */
@@ -70,6 +70,7 @@ export class FacePolicyElement extends HTMLElement {
     return {
       model: this.getAttribute('model') ?? undefined,
       assetsBase: this.getAttribute('assets') ?? undefined,
+      allowCrossOrigin: this.hasAttribute('allow-cross-origin'),
       ddimSteps: num('steps'),
       backend: (this.getAttribute('backend') as BackendPreference | null) ?? undefined,
       threads: num('threads'),

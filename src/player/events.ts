@@ -8,6 +8,11 @@ import type { LoadProgress } from './model-loader';
 export interface FaceOptions {
   /** URL of a model folder (the one holding manifest.json), relative to the page. */
   model?: string;
+  /**
+   * Load a model folder from another origin than the page's (its server must send CORS headers).
+   * Default false: a model folder on another origin is refused.
+   */
+  allowCrossOrigin?: boolean;
   /** URL of the library's runtime files (ort/, basis/); default: the folder the library was loaded from. */
   assetsBase?: string;
   /**

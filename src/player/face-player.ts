@@ -164,7 +164,7 @@ export class FacePlayer extends EventTarget {
     const base = new URL(modelUrl.endsWith('/') ? modelUrl : `${modelUrl}/`, document.baseURI).href;
     const assetsBase = new URL(this.options.assetsBase ?? defaultAssetsBase(), document.baseURI).href;
     const wasmPaths = this.options.bundledOrt ? undefined : new URL('ort/', assetsBase).href;
-    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, wasmPaths, workerHangMs: this.options.workerHangMs }, this.onProgress);
+    const shared = SharedModel.acquire({ modelUrl: base, backend: this.options.backend ?? 'auto', threads: this.options.threads ?? 0, wasmPaths, workerHangMs: this.options.workerHangMs, allowCrossOrigin: this.options.allowCrossOrigin }, this.onProgress);
     this.shared = shared;
     try {
       const t0 = performance.now();

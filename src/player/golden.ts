@@ -1,4 +1,5 @@
 import { FacePolicyError } from '../core/errors';
+import { resolveModelFile } from './model-paths';
 import type { GoldenStream } from '../core/protocol';
 import { fetchBinary, verifySha256, type LoadedModel } from './model-loader';
 
@@ -14,20 +15,20 @@ interface GoldenIndex {
 export async function loadGoldenStream(model: LoadedModel): Promise<GoldenStream> {
   const ref = model.manifest.golden?.file;
   if (!ref) throw new FacePolicyError('golden-mismatch', `${model.baseUrl}manifest.json lists no golden vectors`);
-  const fetchChecked = async (file: string) => {
-    const url = new URL(file, new URL(model.baseUrl, globalThis.location?.href ?? 'file:///')).href;
+  const fetchChecked = async (file: string, field: string) => {
+    const url = resolveModelFile(model.baseUrl, field, file);
     const expected = model.manifest.files[file];
     if (!expected) throw new FacePolicyError('manifest-invalid', `manifest.json has no sha256 for ${file}`);
     const data = await fetchBinary(url, fetch, () => {});
     await verifySha256(data, expected, url);
     return data;
   };
-  const index = JSON.parse(new TextDecoder().decode(await fetchChecked(ref))) as GoldenIndex;
+  const index = JSON.parse(new TextDecoder().decode(await fetchChecked(ref, 'golden.file'))) as GoldenIndex;
   const dir = ref.slice(0, ref.lastIndexOf('/') + 1);
   const tensor = async (key: string) => {
     const t = index.tensors[key];
     if (!t || t.dtype !== 'float32') throw new FacePolicyError('golden-mismatch', `golden index lacks float32 tensor ${key}`);
-    return new Float32Array(await fetchChecked(dir + t.file));
+    return new Float32Array(await fetchChecked(dir + t.file, `${ref} tensors.${key}.file`));
   };
   const s = index.stream;
   return {

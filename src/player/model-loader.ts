@@ -1,5 +1,6 @@
 import { FacePolicyError } from '../core/errors';
-import { GRAPH_NAMES, validateManifest, type GraphName, type Manifest } from '../core/manifest';
+import { GRAPH_NAMES, templateSha256, validateManifest, type GraphName, type Manifest } from '../core/manifest';
+import { checkModelFolder, resolveModelFile } from './model-paths';
 
 export interface LoadedModel {
   baseUrl: string;
@@ -18,12 +19,19 @@ export interface LoadProgress {
  * Fetches a model folder: the manifest, then every graph and the template, each checked against
  * the manifest's sha256 before anything uses it.
  */
+export interface LoadOptions {
+  /** Load a model folder from another origin than the page's (default false: same origin only). */
+  allowCrossOrigin?: boolean;
+}
+
 export async function loadModel(
   baseUrl: string,
   onProgress: (p: LoadProgress) => void = () => {},
   fetchFn: typeof fetch = fetch,
+  opts: LoadOptions = {},
 ): Promise<LoadedModel> {
   const base = baseUrl.endsWith('/') ? baseUrl : `${baseUrl}/`;
+  checkModelFolder(base, globalThis.location?.href, opts.allowCrossOrigin ?? false);
   const manifestUrl = `${base}manifest.json`;
   const text = await (await request(manifestUrl, fetchFn)).text();
   let raw: unknown;
@@ -33,7 +41,11 @@ export async function loadModel(
     throw new FacePolicyError('manifest-invalid', `${manifestUrl} is not valid JSON: ${(e as Error).message}`);
   }
   const manifest = validateManifest(raw, manifestUrl);
+  const fields = [...GRAPH_NAMES.map((g) => `graphs.${g}.file`), 'template.file'];
   const files = [...GRAPH_NAMES.map((g) => manifest.graphs[g].file), manifest.template.file];
+  const hashes = [...GRAPH_NAMES.map((g) => manifest.files[manifest.graphs[g].file]), templateSha256(manifest)];
+  // Resolved (and refused) before any file is fetched.
+  const urls = files.map((file, i) => resolveModelFile(base, fields[i], file, manifestUrl));
   // Sizes are known only from Content-Length; until every response has arrived, the bar grows.
   const sizes = new Map<string, number>();
   const loaded = new Map<string, number>();
@@ -42,14 +54,14 @@ export async function loadModel(
     for (const f of files) { l += loaded.get(f) ?? 0; t += sizes.get(f) ?? 0; }
     onProgress({ loaded: l, total: Math.max(t, l), file });
   };
-  const buffers = await Promise.all(files.map(async (file) => {
-    const url = new URL(file, new URL(base, globalThis.location?.href ?? "file:///")).href;
+  const buffers = await Promise.all(files.map(async (file, i) => {
+    const url = urls[i];
     const data = await fetchBinary(url, fetchFn, (got, size) => {
       if (size) sizes.set(file, size);
       loaded.set(file, got);
       report(file);
     });
-    await verifySha256(data, manifest.files[file], url);
+    await verifySha256(data, hashes[i], url);
     return data;
   }));
   const graphs = Object.fromEntries(GRAPH_NAMES.map((g, i) => [g, buffers[i]])) as Record<GraphName, ArrayBuffer>;

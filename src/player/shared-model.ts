@@ -11,6 +11,8 @@ export interface ModelRequest {
   threads: number;
   /** URL prefix of onnxruntime-web's .mjs/.wasm files; undefined: next to the worker (bundled). */
   wasmPaths?: string;
+  /** Load a model folder from another origin than the page's (default: same origin only). */
+  allowCrossOrigin?: boolean;
   /** @internal Silence (ms) after which the worker counts as hung (tests); default 30 s. */
   workerHangMs?: number;
 }
@@ -29,7 +31,7 @@ interface Entry {
  */
 const entries = new Map<string, Entry>();
 
-const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.wasmPaths, r.workerHangMs]);
+const keyOf = (r: ModelRequest) => JSON.stringify([r.modelUrl, r.backend, r.threads, r.wasmPaths, r.workerHangMs, r.allowCrossOrigin ?? false]);
 
 export class SharedModel {
   private released = false;
@@ -44,7 +46,7 @@ export class SharedModel {
       const created: Entry = {
         refs: 0,
         progress,
-        model: loadModel(request.modelUrl, (p) => { for (const f of progress) f(p); }),
+        model: loadModel(request.modelUrl, (p) => { for (const f of progress) f(p); }, fetch, { allowCrossOrigin: request.allowCrossOrigin }),
       };
       // A failed load is not cached: the next face (or a retry) fetches again.
       created.model.catch(() => { if (entries.get(key) === created) entries.delete(key); });

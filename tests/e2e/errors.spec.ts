@@ -67,3 +67,22 @@ test('no microphone device', async ({ page, context }) => {
   await expect(page.locator('#message')).toContainText('No microphone was found');
   expect((await hook(page)).state).toBe('idle');
 });
+
+test('a manifest whose files escape the model folder is refused in the page, nothing outside fetched', async ({ page }) => {
+  const escaped: string[] = [];
+  page.on('request', (r) => { if (!r.url().includes('/models/default/')) escaped.push(r.url()); });
+  await page.route('**/models/default/manifest.json', async (route) => {
+    const res = await route.fetch();
+    const m = await res.json();
+    m.graphs.denoiser.file = '%2e%2e/%2e%2e/package.json';
+    m.template.file = 'https://evil.example/template.glb';
+    await route.fulfill({ response: res, json: m });
+  });
+  await page.goto('/');
+  const message = page.locator('#message');
+  await expect(message).toHaveAttribute('data-code', 'manifest-invalid');
+  await expect(message).toContainText('graphs.denoiser.file is "%2e%2e/%2e%2e/package.json", which climbs out of the model folder (..)');
+  await expect(message).toContainText('template.file is "https://evil.example/template.glb", which is a URL with a scheme (https:)');
+  expect((await hook(page)).ready).toBe(false);
+  expect(escaped.filter((u) => /package\.json|evil\.example/.test(u))).toEqual([]);
+});
