@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 import time
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -73,20 +76,48 @@ class Contract:
 
     @classmethod
     def from_manifest(cls, m: dict, where: str = "manifest") -> "Contract":
-        win, act, sched = m["windows"], m["actions"], m["scheduler"]
-        steps = sched["ddim_steps"] if m["schema_version"] >= 2 else sched["default_steps"]
-        c = cls(fps=float(m["fps"]), sample_rate=int(m["sample_rate"]), vertex_count=int(m["vertex_count"]),
-                **{k: int(win[k]) for k in ("horizon", "n_obs", "n_act", "audio_left", "audio_right", "audio_window")},
-                eps=float(act["eps"]), beta=float(act["beta"]), leak=float(act["leak"]),
-                train_timesteps=int(sched["train_timesteps"]),
-                alphas_cumprod=np.asarray(sched["alphas_cumprod"], np.float64),
-                final_alphas_cumprod=float(sched["final_alphas_cumprod"]), ddim_steps=int(steps),
-                initial_noise_scale=float(sched.get("initial_noise_scale", 1.0)),
-                timesteps={int(k): [int(t) for t in v] for k, v in sched.get("timesteps", {}).items()})
-        if m["schema_version"] >= 2 and int(win["lookahead_samples"]) != c.lookahead_samples:
-            raise ManifestError(f"{where}: windows.lookahead_samples is {win['lookahead_samples']}, but its windows "
-                                f"give {c.lookahead_samples} (audio_window - audio_left - floor(n_obs * sample_rate / fps)); "
-                                "the manifest is inconsistent: re-export the model")
+        """The contract of a parsed manifest; a missing field, a wrong type or an impossible value
+        is a ManifestError naming `where` and the field."""
+        f = _Fields(m, where)
+        version = f.get("schema_version", int)
+        steps = f.get("scheduler.ddim_steps" if version >= 2 else "scheduler.default_steps", int, minimum=1)
+        fps = f.get("fps", float, positive=True)
+        sample_rate = f.get("sample_rate", int, minimum=1)
+        train_timesteps = f.get("scheduler.train_timesteps", int, minimum=1)
+        alphas = f.get("scheduler.alphas_cumprod", list)
+        if len(alphas) != train_timesteps:
+            raise ManifestError(f"{where}: field scheduler.alphas_cumprod has {len(alphas)} values, but "
+                                f"scheduler.train_timesteps is {train_timesteps}; re-export the model")
+        for i in range(len(alphas)):
+            a = f.get(f"scheduler.alphas_cumprod.{i}", float)
+            if not 0.0 < a <= 1.0:
+                raise ManifestError(f"{where}: field scheduler.alphas_cumprod.{i} is {a!r}, expected a value in (0, 1]")
+        listed = f.get("scheduler.timesteps", dict, optional=True) or {}
+        timesteps = {}
+        for k in listed:
+            if not (isinstance(k, str) and k.isdigit() and int(k) >= 1):
+                raise ManifestError(f"{where}: field scheduler.timesteps has the key {k!r}, expected a step count >= 1")
+            ts = f.get(f"scheduler.timesteps.{k}", list)
+            timesteps[int(k)] = [f.get(f"scheduler.timesteps.{k}.{i}", int, minimum=0, maximum=train_timesteps - 1)
+                                 for i in range(len(ts))]
+        noise_scale = f.get("scheduler.initial_noise_scale", float, optional=True)
+        c = cls(fps=fps, sample_rate=sample_rate, vertex_count=f.get("vertex_count", int, minimum=1),
+                **{k: f.get(f"windows.{k}", int, minimum=1) for k in ("horizon", "n_obs", "n_act", "audio_window")},
+                **{k: f.get(f"windows.{k}", int, minimum=0) for k in ("audio_left", "audio_right")},
+                eps=f.get("actions.eps", float, positive=True), beta=f.get("actions.beta", float, positive=True),
+                leak=f.get("actions.leak", float, minimum=0.0, maximum=1.0),
+                train_timesteps=train_timesteps, alphas_cumprod=np.asarray(alphas, np.float64),
+                final_alphas_cumprod=f.get("scheduler.final_alphas_cumprod", float, positive=True), ddim_steps=steps,
+                initial_noise_scale=1.0 if noise_scale is None else noise_scale, timesteps=timesteps)
+        if c.n_obs > c.horizon or c.n_obs + c.n_act > c.horizon:
+            raise ManifestError(f"{where}: fields windows.n_obs ({c.n_obs}) and windows.n_act ({c.n_act}) do not fit "
+                                f"windows.horizon ({c.horizon}); re-export the model")
+        if version >= 2:
+            lookahead = f.get("windows.lookahead_samples", int)
+            if lookahead != c.lookahead_samples:
+                raise ManifestError(f"{where}: windows.lookahead_samples is {lookahead}, but its windows "
+                                    f"give {c.lookahead_samples} (audio_window - audio_left - floor(n_obs * sample_rate / fps)); "
+                                    "the manifest is inconsistent: re-export the model")
         return c
 
     @classmethod
@@ -96,32 +127,195 @@ class Contract:
         return cls(**same, alphas_cumprod=alphas_cumprod(cfg.train_timesteps), final_alphas_cumprod=FINAL_ALPHAS_CUMPROD)
 
 
+_KINDS = {int: "an integer", float: "a number", str: "a string", dict: "an object", list: "a list", bool: "true or false"}
+
+
+class _Fields:
+    """Typed access to a parsed manifest by dotted field name (list items by index); every
+    defect is a ManifestError naming the file and the field."""
+
+    def __init__(self, m, where: str):
+        if not isinstance(m, dict):
+            raise ManifestError(f"{where}: the top level is {_describe(m)}, expected a JSON object; "
+                                "is it a model manifest? Re-export the model")
+        self.m, self.where = m, where
+
+    def get(self, dotted: str, kind: type, optional: bool = False, positive: bool = False,
+            minimum: float | None = None, maximum: float | None = None):
+        value = self.m
+        parts = dotted.split(".")
+        for i, part in enumerate(parts):
+            if isinstance(value, list) and part.isdigit() and int(part) < len(value):
+                value = value[int(part)]
+            elif isinstance(value, dict) and part in value:
+                value = value[part]
+            elif isinstance(value, (dict, list)):
+                if optional:
+                    return None
+                raise ManifestError(f"{self.where}: field {dotted} is missing; the manifest is incomplete: re-export the model")
+            else:
+                raise ManifestError(f"{self.where}: field {'.'.join(parts[:i])} is {_describe(value)}, expected an object")
+        ok = isinstance(value, kind) and not (isinstance(value, bool) and kind is not bool)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value, ok = float(value), True
+        if kind is int and isinstance(value, float) and value.is_integer():
+            value, ok = int(value), True  # 16000.0 is read as 16000
+        if kind is float and ok and not math.isfinite(value):
+            ok = False
+        if not ok:
+            raise ManifestError(f"{self.where}: field {dotted} is {_describe(value)}, expected {_KINDS[kind]}"
+                                f"{' (finite)' if kind is float else ''}; the manifest is damaged: re-export the model")
+        if (positive and not value > 0) or (minimum is not None and value < minimum) \
+                or (maximum is not None and value > maximum):
+            bound = "> 0" if positive else (f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]")
+            raise ManifestError(f"{self.where}: field {dotted} is {value!r}, expected a value {bound}")
+        return value
+
+
+def _describe(value) -> str:
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return "a list"
+    if value is None:
+        return "null"
+    kind = ("a boolean" if isinstance(value, bool) else
+            "a string" if isinstance(value, str) else "a number")
+    return f"{kind} ({json.dumps(value)[:60]})"
+
+
+_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*:")
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def _path_defect(name: str) -> str | None:
+    """Why `name` is not a plain relative path inside a folder, or None."""
+    if name == "":
+        return "is empty"
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in name):
+        return "contains a control character"
+    if "\\" in name:
+        return "contains a backslash (paths are /-separated)"
+    if _SCHEME.match(name):
+        return "is a URL or carries a drive or scheme prefix"
+    if name.startswith("/"):
+        return "is an absolute path"
+    if ".." in name.split("/"):
+        return "has a '..' component, which leaves the model folder"
+    return None
+
+
+def resolve_model_file(folder: Path, name, field_name: str, where: str) -> Path:
+    """The file `name` (a manifest's value of `field_name`) inside `folder`; a ManifestError naming
+    the manifest, the field and the value for anything that could reach outside the folder: `..`,
+    absolute paths, backslashes, URLs, percent-escapes of any of those, symlinks leading out."""
+    if not isinstance(name, str):
+        raise ManifestError(f"{where}: field {field_name} is {_describe(name)}, expected a file name (a string)")
+    decoded, seen = name, [name]
+    for _ in range(4):  # %2e%2e, and %252e%252e decoded twice
+        decoded = unquote(decoded)
+        if decoded == seen[-1]:
+            break
+        seen.append(decoded)
+    for i, form in enumerate(seen):
+        defect = _path_defect(form)
+        if defect:
+            how = f" once percent-decoded ({form!r})" if i else ""
+            raise ManifestError(f"{where}: field {field_name} is {name!r}, which{how} {defect}; a model's files must be "
+                                f"relative /-separated paths inside {folder}: fix or re-export the model")
+    if len(seen) > 1:
+        raise ManifestError(f"{where}: field {field_name} is {name!r}, which contains percent-escapes: the browser would "
+                            f"fetch {seen[-1]!r} and this reader {name!r}; name model files without '%'")
+    path = folder / name
+    root = folder.resolve()
+    try:
+        target = path.resolve()
+    except (OSError, RuntimeError) as exc:  # a symlink loop
+        raise ManifestError(f"{where}: field {field_name} is {name!r}, which cannot be resolved ({exc})") from exc
+    if not target.is_relative_to(root):
+        raise ManifestError(f"{where}: field {field_name} is {name!r}, a symlink to {target}, outside the model "
+                            f"folder {root}; copy the file into the folder instead")
+    return path
+
+
+def _read_json(path: Path):
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ManifestError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); is it really a manifest.json?") from exc
+    except OSError as exc:
+        raise ManifestError(f"{path}: cannot be read ({exc.strerror})") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ManifestError(f"{path}: not valid JSON ({exc}); re-export the model") from exc
+    except RecursionError as exc:
+        raise ManifestError(f"{path}: nested too deeply to be a manifest") from exc
+
+
+def model_files(manifest: dict, folder: Path, where: str) -> dict[str, Path]:
+    """Every file the manifest names, by field (`graphs.<g>.file`, `template.file`, `golden.file`,
+    `files[<name>]`), each resolved inside `folder` (resolve_model_file)."""
+    f = _Fields(manifest, where)
+    named = {f"graphs.{g}.file": f.get(f"graphs.{g}.file", str) for g in GRAPHS}
+    named["template.file"] = f.get("template.file", str)
+    if f.get("golden", dict, optional=True) is not None:
+        named["golden.file"] = f.get("golden.file", str)
+    out = {k: resolve_model_file(folder, v, k, where) for k, v in named.items()}
+    for name in f.get("files", dict):
+        key = f"files[{name!r}]"
+        out[key] = resolve_model_file(folder, name, f"files (key {name!r})", where)
+        digest = manifest["files"][name]
+        if not (isinstance(digest, str) and _SHA256.match(digest)):
+            raise ManifestError(f"{where}: field {key} is {_describe(digest)}, expected a sha256 (64 lowercase hex digits)")
+    return out
+
+
 def read_manifest(folder: str | Path, verify: bool = True) -> dict:
-    """manifest.json of a model folder, its schema checked and (verify) every file's sha256."""
+    """manifest.json of a model folder, its schema and fields checked, every file it names resolved
+    inside the folder, and (verify) every file's sha256, the template's own hash included."""
     folder = Path(folder)
     path = folder / "manifest.json"
+    where = str(path)
     if not path.is_file():
         raise ManifestError(f"{path}: missing; export a model with `facepolicy export`")
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ManifestError(f"{path}: not valid JSON ({exc})") from exc
-    if manifest.get("schema_version") not in READABLE_VERSIONS:
-        raise ManifestError(f"{path}: schema_version {manifest.get('schema_version')!r}, this code reads "
+    manifest = _read_json(path)
+    f = _Fields(manifest, where)
+    version = manifest.get("schema_version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise ManifestError(f"{path}: schema_version {version!r}, this code reads "
                             f"{' and '.join(map(str, READABLE_VERSIONS))}")
+    Contract.from_manifest(manifest, where)  # refuses a malformed or inconsistent one
+    paths = model_files(manifest, folder, where)
+    template_sha = f.get("template.sha256", str)
+    if not _SHA256.match(template_sha):
+        raise ManifestError(f"{where}: field template.sha256 is {template_sha!r}, expected a sha256 (64 lowercase hex "
+                            "digits); re-export the model")
+    files = manifest["files"]
+    template_name = manifest["template"]["file"]
+    if template_name in files and files[template_name] != template_sha:
+        raise ManifestError(f"{where}: field template.sha256 ({template_sha[:16]}...) and files[{template_name!r}] "
+                            f"({files[template_name][:16]}...) disagree; the manifest was altered: re-export the model")
     if verify:
-        for name, expected in manifest.get("files", {}).items():
-            f = folder / name
-            if not f.is_file():
+        for name, expected in files.items():
+            p = paths[f"files[{name!r}]"]
+            if not p.is_file():
                 raise ManifestError(f"{path}: lists {name}, which is missing from {folder}")
-            actual = sha256_file(f)
+            actual = sha256_file(p)
             if actual != expected:
-                raise ManifestError(f"{f}: sha256 {actual[:16]}... does not match the manifest's {expected[:16]}...; "
+                raise ManifestError(f"{p}: sha256 {actual[:16]}... does not match the manifest's {expected[:16]}...; "
                                     "the folder was altered after export: re-export it")
         for g in GRAPHS:
-            if manifest["graphs"][g]["file"] not in manifest.get("files", {}):
+            if manifest["graphs"][g]["file"] not in files:
                 raise ManifestError(f"{path}: graph file of {g} is not covered by the manifest's hashes")
-    Contract.from_manifest(manifest, str(path))  # refuses an inconsistent one
+        template = paths["template.file"]
+        if not template.is_file():
+            raise ManifestError(f"{path}: field template.file names {template_name}, which is missing from {folder}")
+        if template_name not in files:
+            actual = sha256_file(template)
+            if actual != template_sha:
+                raise ManifestError(f"{template}: sha256 {actual[:16]}... does not match the manifest's template.sha256 "
+                                    f"{template_sha[:16]}...; the template was altered after export: re-export the model")
     return manifest
 
 
