@@ -6,6 +6,8 @@ export type FacePolicyErrorCode =
   | 'manifest-invalid'
   | 'model-load-failed'
   | 'hash-mismatch'
+  | 'file-too-large'
+  | 'download-stalled'
   | 'template-invalid'
   | 'audio-unsupported'
   | 'audio-corrupt'

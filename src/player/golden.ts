@@ -1,7 +1,7 @@
 import { FacePolicyError } from '../core/errors';
 import { resolveModelFile } from './model-paths';
 import type { GoldenStream } from '../core/protocol';
-import { fetchBinary, verifySha256, type LoadedModel } from './model-loader';
+import { DEFAULT_LIMITS, fetchBinary, verifySha256, type LoadedModel } from './model-loader';
 
 interface GoldenIndex {
   tensors: Record<string, { file: string; dtype: string; shape: number[] }>;
@@ -19,7 +19,7 @@ export async function loadGoldenStream(model: LoadedModel): Promise<GoldenStream
     const url = resolveModelFile(model.baseUrl, field, file);
     const expected = model.manifest.files[file];
     if (!expected) throw new FacePolicyError('manifest-invalid', `manifest.json has no sha256 for ${file}`);
-    const data = await fetchBinary(url, fetch, () => {});
+    const data = await fetchBinary(url, fetch, () => {}, { maxBytes: DEFAULT_LIMITS.maxFileBytes });
     await verifySha256(data, expected, url);
     return data;
   };
