@@ -259,7 +259,32 @@ def test_broken_model_folder_in_the_cli_is_a_message(tmp_path, capsys):
     import soundfile as sf
 
     sf.write(wav, np.zeros(16000, np.float32), 16000)
-    with pytest.raises(SystemExit) as info:
-        main(["animate", str(wav), "-o", str(tmp_path / "a.npz"), "--model", str(folder)])
-    assert info.value.code not in (0, None)
-    assert "field graphs.denoiser.file is '%2e%2e/outside.onnx'" in str(info.value.code) + capsys.readouterr().err
+    assert main(["animate", str(wav), "-o", str(tmp_path / "a.npz"), "--model", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "field graphs.denoiser.file is '%2e%2e/outside.onnx'" in err and "Traceback" not in err
+
+
+def test_a_template_not_named_template_glb_is_refused_at_load(tmp_path):
+    from facepolicy.contract.runtimes import OnnxRuntime
+
+    def edit(m, folder):
+        m["template"]["file"] = "NOTICE"  # hashed, but load_template would read the folder's template.glb
+        (folder / "NOTICE").write_bytes(b"x")
+        m["files"]["NOTICE"] = m["template"]["sha256"] = sha(b"x")
+        del m["files"]["template.glb"]
+    with pytest.raises(ManifestError, match=r"field template\.file is 'NOTICE'; the template must be a file named template\.glb"):
+        OnnxRuntime(make_model(tmp_path, edit))
+
+
+def test_a_graph_onnxruntime_cannot_load_is_named(tmp_path):
+    from facepolicy.contract.runtimes import OnnxRuntime
+
+    folder = make_model(tmp_path)
+    for f in ("template.glb", "regions.json"):
+        (folder / f).write_bytes((SHIPPED_TEMPLATE / f).read_bytes())
+    m = json.loads((folder / "manifest.json").read_text())
+    m["files"]["template.glb"] = m["template"]["sha256"] = sha((folder / "template.glb").read_bytes())
+    m["files"]["regions.json"] = sha((folder / "regions.json").read_bytes())
+    (folder / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match=r"audio_encoder\.onnx: onnxruntime cannot load the audio_encoder graph"):
+        OnnxRuntime(folder)

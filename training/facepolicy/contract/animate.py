@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from .stream import add_sampling_arguments
@@ -23,29 +24,45 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    """0 on success; 2, with one line on stderr naming the file, the defect and what to do, for
+    any bad input (audio, model folder, output path): never a traceback."""
     import numpy as np
 
     from .audio_io import AudioError, read_audio
-    from .manifest import ManifestError
+    from .manifest import Contract, ManifestError, read_manifest
     from .runtimes import OnnxRuntime
     from .stream import gaussian_noise, run_stream
 
+    def fail(message: str) -> int:
+        print(f"animate: {message}", file=sys.stderr)
+        return 2
+
     out = Path(args.out)
     if out.suffix != ".npz":
-        raise SystemExit(f"{out}: the output must be a .npz file")
+        return fail(f"{out}: the output must be a .npz file")
+    if args.ddim_steps is not None and args.ddim_steps < 1:
+        return fail(f"--ddim-steps {args.ddim_steps}: give at least 1")
+    if args.initial_noise_scale is not None and not 0 < args.initial_noise_scale <= 1:
+        return fail(f"--initial-noise-scale {args.initial_noise_scale}: give a value in (0, 1]")
     try:
-        runtime = OnnxRuntime(args.model, threads=args.threads)
-        audio = read_audio(args.audio, runtime.contract.sample_rate)
+        # The audio is checked first (the manifest only gives its rate), then the model is loaded.
+        model = Path(args.model)
+        contract = Contract.from_manifest(read_manifest(model, verify=False), str(model / "manifest.json"))
+        audio = read_audio(args.audio, contract.sample_rate)
+        runtime = OnnxRuntime(model, threads=args.threads)
     except (AudioError, ManifestError) as exc:
-        raise SystemExit(f"animate: {exc}") from exc
+        return fail(str(exc))
     result = run_stream(runtime, audio, ddim_steps=args.ddim_steps, noise=gaussian_noise(args.seed),
                         initial_noise_scale=args.initial_noise_scale)
     if result.clamped_actions:
         print(f"warning: {result.clamped_actions} actions were outside the inverse's domain and were clamped")
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, vertices=result.frames, fps=np.float32(runtime.contract.fps),
-                        sample_rate=np.int32(runtime.contract.sample_rate), template=runtime.template)
-    os.replace(tmp, out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(tmp, vertices=result.frames, fps=np.float32(runtime.contract.fps),
+                            sample_rate=np.int32(runtime.contract.sample_rate), template=runtime.template)
+        os.replace(tmp, out)
+    except OSError as exc:
+        return fail(f"{out}: cannot write the output ({exc.strerror}); choose another path")
     print(f"{out}: {len(result.frames)} frames at {runtime.contract.fps:g} fps ({len(audio) / runtime.contract.sample_rate:.2f} s of audio)")
     return 0

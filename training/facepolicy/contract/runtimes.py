@@ -26,7 +26,16 @@ class OnnxRuntime:
         if contract is None:
             self.manifest = read_manifest(folder)
             contract = Contract.from_manifest(self.manifest, str(folder / "manifest.json"))
-            template = load_template(folder / self.manifest["template"]["file"]).neutral
+            template_file = folder / self.manifest["template"]["file"]
+            if template_file.name != "template.glb":  # load_template reads the folder's template.glb
+                raise ManifestError(f"{folder / 'manifest.json'}: field template.file is "
+                                    f"{self.manifest['template']['file']!r}; the template must be a file named "
+                                    "template.glb: re-export the model")
+            try:
+                template = load_template(template_file).neutral
+            except Exception as exc:  # noqa: BLE001 - whatever the glTF reader trips on, name the file
+                raise ManifestError(f"{template_file}: not a readable template head ({type(exc).__name__}: "
+                                    f"{str(exc)[:200]}); re-export the model") from exc
             if template.shape != (contract.vertex_count, 3):
                 raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {contract.vertex_count}")
             files = {g: self.manifest["graphs"][g]["file"] for g in GRAPHS}
@@ -34,8 +43,13 @@ class OnnxRuntime:
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         self.folder, self.contract, self.template = folder, contract, np.asarray(template, np.float32)
-        self.sessions = {g: ort.InferenceSession(str(folder / files[g]), opts, providers=["CPUExecutionProvider"])
-                         for g in GRAPHS}
+        self.sessions = {}
+        for g in GRAPHS:
+            try:
+                self.sessions[g] = ort.InferenceSession(str(folder / files[g]), opts, providers=["CPUExecutionProvider"])
+            except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types: name the file
+                raise ManifestError(f"{folder / files[g]}: onnxruntime cannot load the {g} graph "
+                                    f"({type(exc).__name__}: {str(exc)[:200]}); re-export the model") from exc
 
     def _run(self, graph: str, **feeds) -> np.ndarray:
         """One call on a batch of 1: each feed gets a leading batch axis, the output loses it."""
