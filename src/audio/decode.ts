@@ -1,5 +1,54 @@
 import { FacePolicyError } from '../core/errors';
-import { looksLikeWav, parseWav, type DecodedAudio } from './wav';
+import { looksLikeWav, MAX_CHANNELS, parseWav, type DecodedAudio } from './wav';
+
+/** Largest audio file played (default): a 346 MB WAV froze the page for 4 s while it decoded. */
+export const MAX_AUDIO_BYTES = 200e6;
+/**
+ * Float samples are nominally within ±1; a little over is normal (inter-sample peaks, loud
+ * masters), this far over (+12 dB) means the file's scale is wrong and the face would be garbage.
+ */
+export const MAX_SAMPLE_PEAK = 4;
+
+const mb = (n: number) => (n >= 1e5 ? `${(n / 1e6).toFixed(1)} MB` : `${Math.ceil(n / 1e3)} kB`);
+
+/** Refuses an audio file too large to decode in the page, before a byte of it is read. */
+export function checkAudioSize(bytes: number, name: string, maxBytes = MAX_AUDIO_BYTES): void {
+  if (bytes > maxBytes) {
+    throw new FacePolicyError('audio-too-large',
+      `${name} is ${mb(bytes)}; audio files up to ${mb(maxBytes)} are played (decoding more would freeze the page). ` +
+      'Cut it into shorter parts, or convert it to a compressed format (MP3, Ogg, FLAC).');
+  }
+}
+
+/**
+ * Refuses samples that would animate garbage: NaN or infinite values, or a scale far beyond ±1
+ * (a float WAV written unnormalised), and more channels than Web Audio plays.
+ */
+export function checkSamples(channels: Float32Array[], name: string): void {
+  if (channels.length > MAX_CHANNELS) {
+    throw new FacePolicyError('audio-unsupported',
+      `${name} has ${channels.length} channels; at most ${MAX_CHANNELS} can be played (the browser's Web Audio limit). Mix it down to mono or stereo.`);
+  }
+  let peak = 0, peakAt = 0, peakCh = 0;
+  for (let c = 0; c < channels.length; c++) {
+    const ch = channels[c];
+    for (let i = 0; i < ch.length; i++) {
+      const v = ch[i];
+      if (v !== v || v === Infinity || v === -Infinity) {
+        throw new FacePolicyError('audio-corrupt',
+          `${name} holds ${v !== v ? 'NaN' : 'infinite'} samples (the first in channel ${c + 1} at sample ${i}): the file is damaged or ` +
+          'was written by a broken encoder, and would animate garbage. Re-export it from your audio editor.');
+      }
+      const a = v < 0 ? -v : v;
+      if (a > peak) { peak = a; peakAt = i; peakCh = c; }
+    }
+  }
+  if (peak > MAX_SAMPLE_PEAK) {
+    throw new FacePolicyError('audio-corrupt',
+      `${name} has samples far beyond full scale (±1): they reach ${peak.toPrecision(4)} (channel ${peakCh + 1}, sample ${peakAt}), ` +
+      `more than ${MAX_SAMPLE_PEAK}. A float WAV written without normalising would animate garbage. Normalise it (for example: sox --norm in.wav out.wav).`);
+  }
+}
 
 /** Container formats recognised by their first bytes, for messages that name what the file is. */
 export function sniffFormat(bytes: Uint8Array): string | undefined {
@@ -27,9 +76,16 @@ export interface AudioDecoder {
  * other formats go to the browser's decoder, with our own sniffing so that a failure still says
  * what the file appears to be.
  */
-export async function decodeAudioFile(data: ArrayBuffer, name: string, decoder: AudioDecoder): Promise<DecodedAudio> {
+export async function decodeAudioFile(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes = MAX_AUDIO_BYTES): Promise<DecodedAudio> {
+  const audio = await decodeUnchecked(data, name, decoder, maxBytes);
+  checkSamples(audio.channels, name);
+  return audio;
+}
+
+async function decodeUnchecked(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes: number): Promise<DecodedAudio> {
   const bytes = new Uint8Array(data);
   if (bytes.length === 0) throw new FacePolicyError('audio-empty', `${name} is empty (0 bytes).`);
+  checkAudioSize(bytes.length, name, maxBytes);
   const format = sniffFormat(bytes);
   if (format === 'WAV') {
     try {

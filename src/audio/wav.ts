@@ -8,6 +8,9 @@ export interface DecodedAudio {
   description: string;
 }
 
+/** Web Audio's most channels per buffer (createBuffer throws beyond it). */
+export const MAX_CHANNELS = 32;
+
 const WAVE_FORMAT_PCM = 0x0001;
 const WAVE_FORMAT_IEEE_FLOAT = 0x0003;
 const WAVE_FORMAT_ALAW = 0x0006;
@@ -126,6 +129,11 @@ function parseFmt(view: DataView, at: number, size: number, corrupt: (w: string)
     formatTag = view.getUint16(at + 24, true);
   }
   if (channels === 0) throw corrupt('its header says it has 0 channels');
+  if (channels > MAX_CHANNELS) {
+    throw new FacePolicyError('audio-unsupported',
+      `${name} has ${channels} channels; at most ${MAX_CHANNELS} can be played (the browser's Web Audio limit). ` +
+      'Mix it down to mono or stereo (for example: ffmpeg -i in.wav -ac 1 out.wav).');
+  }
   if (sampleRate === 0) throw corrupt('its header says the sample rate is 0 Hz');
   let encoding: Fmt['encoding'];
   if (formatTag === WAVE_FORMAT_PCM) {

@@ -13,6 +13,7 @@ export type FacePolicyErrorCode =
   | 'audio-corrupt'
   | 'audio-truncated'
   | 'audio-empty'
+  | 'audio-too-large'
   | 'mic-permission'
   | 'mic-missing'
   | 'mic-failed'

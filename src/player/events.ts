@@ -22,6 +22,8 @@ export interface FaceOptions {
   bundledOrt?: boolean;
   /** @internal Milliseconds of silence after which the inference worker counts as hung (tests); default 30 s. */
   workerHangMs?: number;
+  /** Largest audio file `playFile` / `playUrl` accept, bytes (default 200 MB), checked before decoding. */
+  maxAudioBytes?: number;
   /** DDIM steps per policy step (default: the model's own default). */
   ddimSteps?: number;
   backend?: BackendPreference;

@@ -1,5 +1,5 @@
 import * as THREE from 'three';
-import { decodeAudioFile } from '../audio/decode';
+import { checkAudioSize, checkSamples, decodeAudioFile, MAX_AUDIO_BYTES } from '../audio/decode';
 import type { DecodedAudio } from '../audio/wav';
 import { FacePolicyError, toFacePolicyError, type FacePolicyErrorCode } from '../core/errors';
 import { supportedSteps, type Manifest } from '../core/manifest';
@@ -242,8 +242,10 @@ export class FacePlayer extends EventTarget {
     await this.loaded();
     const request = ++this.playRequest;
     let audio: DecodedAudio;
+    const maxBytes = this.options.maxAudioBytes ?? MAX_AUDIO_BYTES;
     try {
-      audio = await decodeAudioFile(await file.arrayBuffer(), name, new OfflineAudioContext(1, 1, 48000));
+      checkAudioSize(file.size, name, maxBytes); // before a byte is read
+      audio = await decodeAudioFile(await file.arrayBuffer(), name, new OfflineAudioContext(1, 1, 48000), maxBytes);
     } catch (e) {
       if (request !== this.playRequest) return;
       throw this.fail(e, 'audio-corrupt', `${name} could not be played`);
@@ -263,6 +265,13 @@ export class FacePlayer extends EventTarget {
       throw this.fail(new FacePolicyError('audio-corrupt', `Could not fetch the audio ${abs}: ${(e as Error).message}`), 'audio-corrupt', '');
     }
     if (!res.ok) throw this.fail(new FacePolicyError('audio-corrupt', `Could not fetch the audio ${abs}: HTTP ${res.status} ${res.statusText}.`), 'audio-corrupt', '');
+    const length = Number(res.headers.get('Content-Length') ?? 0);
+    try {
+      checkAudioSize(length, abs.slice(abs.lastIndexOf('/') + 1) || abs, this.options.maxAudioBytes ?? MAX_AUDIO_BYTES);
+    } catch (e) {
+      void res.body?.cancel().catch(() => {});
+      throw this.fail(e, 'audio-too-large', '');
+    }
     const blob = await res.blob();
     if (request === this.playRequest) await this.playFile(blob, abs.slice(abs.lastIndexOf('/') + 1) || abs);
   }
@@ -275,8 +284,10 @@ export class FacePlayer extends EventTarget {
       ? Array.from({ length: input.numberOfChannels }, (_, c) => input.getChannelData(c).slice())
       : 'samples' in input ? [input.samples] : input.channels;
     if (!channels.length || !channels[0].length) throw this.fail(new FacePolicyError('audio-empty', 'playBuffer was given no samples.'), 'audio-empty', '');
-    if (channels.some((ch) => ch.some((v) => !Number.isFinite(v)))) {
-      throw this.fail(new FacePolicyError('audio-corrupt', 'playBuffer was given samples that are NaN or infinite.'), 'audio-corrupt', '');
+    try {
+      checkSamples(channels, 'The buffer given to playBuffer');
+    } catch (e) {
+      throw this.fail(e, 'audio-corrupt', '');
     }
     this.playDecoded({ sampleRate: input.sampleRate, channels, description: `buffer, ${channels.length} ch, ${input.sampleRate} Hz` }, 'buffer');
   }

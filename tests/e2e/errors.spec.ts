@@ -1,4 +1,5 @@
 import { expect, test } from '@playwright/test';
+import { writeFileSync } from 'node:fs';
 import { dropFile, fixture, hook, manifestJson, waitReady } from './helpers';
 
 test.describe('bad audio files show the right message', () => {
@@ -85,4 +86,38 @@ test('a manifest whose files escape the model folder is refused in the page, not
   await expect(message).toContainText('template.file is "https://evil.example/template.glb", which is a URL with a scheme (https:)');
   expect((await hook(page)).ready).toBe(false);
   expect(escaped.filter((u) => /package\.json|evil\.example/.test(u))).toEqual([]);
+});
+
+/** A float 32-bit WAV made here (no committed blobs): `channels` × `frames` samples from `sample`. */
+function floatWav(path: string, channels: number, frames: number, sample: (i: number, c: number) => number): string {
+  const data = frames * channels * 4;
+  const b = Buffer.alloc(44 + data);
+  b.write('RIFF', 0); b.writeUInt32LE(36 + data, 4); b.write('WAVE', 8);
+  b.write('fmt ', 12); b.writeUInt32LE(16, 16); b.writeUInt16LE(3, 20); b.writeUInt16LE(channels, 22);
+  b.writeUInt32LE(16000, 24); b.writeUInt32LE(16000 * channels * 4, 28); b.writeUInt16LE(channels * 4, 32); b.writeUInt16LE(32, 34);
+  b.write('data', 36); b.writeUInt32LE(data, 40);
+  for (let i = 0, p = 44; i < frames; i++) for (let c = 0; c < channels; c++, p += 4) b.writeFloatLE(sample(i, c), p);
+  writeFileSync(path, b);
+  return path;
+}
+
+test('odd WAVs made in the test get a specific error in the page, not silent garbage', async ({ page }) => {
+  const tone = (i: number) => 0.3 * Math.sin(i / 10);
+  const cases: [string, string, RegExp][] = [
+    [floatWav(test.info().outputPath('nan.wav'), 1, 16000, (i) => (i === 4000 ? NaN : tone(i))), 'audio-corrupt', /^nan\.wav holds NaN samples \(the first in channel 1 at sample 4000\).*Re-export it/],
+    [floatWav(test.info().outputPath('loud.wav'), 1, 16000, (i) => 1000 * tone(i)), 'audio-corrupt', /^loud\.wav has samples far beyond full scale \(±1\): they reach 300\.0 .*Normalise it/],
+    [floatWav(test.info().outputPath('many.wav'), 40, 1600, tone), 'audio-unsupported', /^many\.wav has 40 channels; at most 32 can be played .*Mix it down to mono or stereo/],
+  ];
+  const pageErrors: string[] = [];
+  page.on('pageerror', (e) => pageErrors.push(e.message));
+  await page.goto('/');
+  await waitReady(page);
+  for (const [path, code, text] of cases) {
+    await dropFile(page, path);
+    const message = page.locator('#message');
+    await expect(message, path).toHaveAttribute('data-code', code);
+    await expect(message, path).toHaveText(text);
+    expect((await hook(page)).state).toBe('idle');
+  }
+  expect(pageErrors).toEqual([]);
 });
