@@ -18,16 +18,30 @@ SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, actio
 TINY = Path(__file__).resolve().parents[2] / "data" / "corpus-tiny"
 
 
+def generate_tiny(out: Path) -> Path:
+    """The tiny corpus through the CLI. The speech engines are part of the setup
+    (scripts/setup.sh): a failed generation fails the tests, it is not a skip."""
+    proc = subprocess.run([sys.executable, "-m", "facepolicy.cli", "corpus", "--out", str(out), "--size", "tiny"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.fail(f"`facepolicy corpus --size tiny` failed (exit {proc.returncode}); run scripts/setup.sh for "
+                    f"the speech engines. Its stderr ends:\n{proc.stderr[-1500:]}", pytrace=False)
+    return out
+
+
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
     if (TINY / "manifest.json").is_file():
         return TINY
-    out = tmp_path_factory.mktemp("corpus") / "tiny"
-    proc = subprocess.run([sys.executable, "-m", "facepolicy.cli", "corpus", "--out", str(out), "--size", "tiny"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        pytest.skip(f"cannot generate the tiny corpus here: {proc.stderr[-300:]}")
-    return out
+    return generate_tiny(tmp_path_factory.mktemp("corpus") / "tiny")
+
+
+def test_a_failed_corpus_generation_fails_the_tests(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        return subprocess.CompletedProcess(args, 1, "", "EngineUnavailable: espeak-ng is not installed")
+    monkeypatch.setattr(subprocess, "run", broken)
+    with pytest.raises(pytest.fail.Exception, match=r"failed .exit 1.(.|\n)*espeak-ng is not installed"):
+        generate_tiny(tmp_path / "tiny")
 
 
 def test_train_export_eval_animate(corpus, tmp_path, capsys):
@@ -62,5 +76,6 @@ def test_train_export_eval_animate(corpus, tmp_path, capsys):
     frames = int(np.ceil(len(audio) * 30 / sr - 1e-9))
     assert z["vertices"].shape == (frames, manifest["vertex_count"], 3)
     assert np.all(np.isfinite(z["vertices"])) and float(z["fps"]) == 30.0
-    with pytest.raises(SystemExit, match="no such file"):
-        main(["animate", str(tmp_path / "nope.wav"), "-o", str(out), "--model", str(model)])
+    capsys.readouterr()
+    assert main(["animate", str(tmp_path / "nope.wav"), "-o", str(out), "--model", str(model)]) == 2
+    assert "nope.wav: no such file" in capsys.readouterr().err
