@@ -51,10 +51,10 @@ export function readSections(): { name: string; title: string; text: string; dat
   return files.map((n) => JSON.parse(readFileSync(resolve(PARTS, n), 'utf8')));
 }
 
-/** Native onnxruntime (Python) on the same model, through training/facepolicy/policy/benchmark.py. */
+/** Native onnxruntime (Python) on the same model, through training/facepolicy/evaluate/benchmark.py. */
 export function nativeBenchmark(threads: number, steps: number[]): NativeResult {
   const python = resolve(ROOT, '.venv/bin/python');
-  const out = execFileSync(python, ['-m', 'facepolicy.policy.benchmark', MODEL_DIR, '--json', '--threads', String(threads), '--steps', ...steps.map(String)], { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
+  const out = execFileSync(python, ['-m', 'facepolicy.evaluate.benchmark', MODEL_DIR, '--json', '--threads', String(threads), '--ddim-steps', ...steps.map(String)], { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
   return JSON.parse(out) as NativeResult;
 }
 

@@ -14,7 +14,7 @@ export default function setup(): void {
   // Sections written from now on belong to this run (another run's sections may sit beside them).
   process.env.BENCH_RUN_START = String(Date.now());
   process.env.BENCH_LOAD_START = loadavg().map((x) => x.toFixed(2)).join(' ');
-  execFileSync(resolve(ROOT, '.venv/bin/python'), ['-m', 'facepolicy.policy.benchmark', 'unused', '--write-matmul', resolve(BENCH_FIXTURES, 'matmul')], { cwd: ROOT, stdio: 'inherit' });
+  execFileSync(resolve(ROOT, '.venv/bin/python'), ['-m', 'facepolicy.evaluate.benchmark', 'unused', '--write-matmul', resolve(BENCH_FIXTURES, 'matmul')], { cwd: ROOT, stdio: 'inherit' });
   // 2 s of silence, then the first 1.2 s of the espeak-ng sentence: each loop of the fake device
   // gives one sharp speech onset after silence.
   const speech = readPcm16(resolve(ROOT, 'build/test-fixtures/speech_48k.wav'));

@@ -1,6 +1,6 @@
 """Speed of one policy step of an exported model on native onnxruntime (a printed table, not a test):
 
-    python -m facepolicy.evaluate.benchmark models/default --threads 2 --steps 2 4 8
+    python -m facepolicy.evaluate.benchmark models/default --threads 2 --ddim-steps 2 4 8
     python -m facepolicy.evaluate.benchmark models/default --json      # one JSON object (npm run bench)
 
 Besides wall times per graph and per step it counts the model's FLOPs per step (matrix ops:
@@ -219,7 +219,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("model")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--steps", type=int, nargs="+", default=[2, 4, 8])
+    p.add_argument("--ddim-steps", type=int, nargs="+", default=[2, 4, 8], metavar="K",
+                   help="DDIM step counts to time a policy step at (default: 2 4 8)")
     p.add_argument("--repeat", type=int, default=30)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--write-matmul", metavar="DIR", help="write the MatMul graphs (matmul-MxKxN.onnx) to DIR and exit")
@@ -230,7 +231,7 @@ def main(argv=None) -> int:
         for m, k, n in MATMUL_SHAPES:
             (out / f"matmul-{m}x{k}x{n}.onnx").write_bytes(matmul_graph(m, k, n).SerializeToString())
         return 0
-    r = measure(a.model, a.threads, a.steps, a.repeat)
+    r = measure(a.model, a.threads, a.ddim_steps, a.repeat)
     if a.json:
         print(json.dumps(r))
     else:
