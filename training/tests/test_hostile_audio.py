@@ -61,6 +61,13 @@ def build(tmp_path: Path, case: str) -> Path:
         x = speechlike()
         x[5000] = np.inf
         return wav(p, x, subtype="FLOAT")
+    if case == "float x1000":
+        return wav(p, 1000 * speechlike(), subtype="FLOAT")
+    if case == "one channel of 3 far over":
+        x = speechlike()
+        y = x.copy()
+        y[8000] = 50.0
+        return wav(p, np.stack([x, y, x], 1), subtype="FLOAT")
     if case == "33 channels":
         return wav(p, np.zeros((16000, 33), np.float32))
     if case == "not audio":
@@ -86,6 +93,8 @@ CASES = {
     "header only": r"in\.wav: no audio samples in the file",
     "NaN": r"in\.wav: contains NaN or infinite samples: the file is damaged; re-encode it",
     "Inf": r"in\.wav: contains NaN or infinite samples",
+    "float x1000": r"in\.wav: samples far beyond full scale \(±1\): they reach 299\.9, more than 4; .* normalise it",
+    "one channel of 3 far over": r"in\.wav: samples far beyond full scale \(±1\): they reach 50, more than 4",
     "33 channels": r"in\.wav: 33 channels, at most 32 are read; mix it down to mono",
     "not audio": r"in\.wav: not a readable audio file \(.*\); convert it to WAV, FLAC or OGG",
     "text": r"in\.mp3: not a readable audio file \(.*\); convert it to WAV, FLAC or OGG",

@@ -2,7 +2,7 @@
 
 Everything a header claims is checked before a sample is decoded or resampled: the sample rate
 (MIN_RATE..MAX_RATE), the channel count (at most MAX_CHANNELS), the length (MIN_SECONDS..MAX_SECONDS);
-then every decoded sample must be finite. Each error names the file, the defect and what to do."""
+then every decoded sample must be finite and within ±MAX_SAMPLE_PEAK. Each error names the file, the defect and what to do."""
 from __future__ import annotations
 
 import shutil
@@ -17,6 +17,10 @@ MAX_SECONDS = 600.0
 MIN_RATE = 4000  # below any speech recording
 MAX_RATE = 384000  # above any audio interface
 MAX_CHANNELS = 32  # the most Web Audio mixes down: the browser half takes the same files
+# Float samples are nominally within ±1; a little over is normal (inter-sample peaks, loud
+# mastering), far over is a float file written without normalising: it would animate garbage.
+# The browser refuses the same (src/audio/decode.ts, MAX_SAMPLE_PEAK).
+MAX_SAMPLE_PEAK = 4.0
 _BLOCK = 1 << 16
 
 
@@ -81,8 +85,8 @@ def _read_soundfile(path: Path, sf) -> tuple[np.ndarray, int]:
         limit = int(MAX_SECONDS * f.samplerate) + _BLOCK
         parts, total = [], 0
         for block in f.blocks(blocksize=_BLOCK, dtype="float32", always_2d=True):
+            _check_samples(block, str(path))
             mono = block.mean(axis=1, dtype=np.float32) if block.shape[1] > 1 else block[:, 0].copy()
-            _check_finite(mono, str(path))
             parts.append(mono)
             total += len(mono)
             if total > limit:
@@ -90,10 +94,16 @@ def _read_soundfile(path: Path, sf) -> tuple[np.ndarray, int]:
         return (np.concatenate(parts) if parts else np.zeros(0, np.float32)), f.samplerate
 
 
-def _check_finite(audio: np.ndarray, name: str) -> None:
+def _check_samples(audio: np.ndarray, name: str) -> None:
+    """NaN, infinite or far over full scale (any channel, before the mixdown) is refused."""
     if not np.all(np.isfinite(audio)):
         raise AudioError(f"{name}: contains NaN or infinite samples: the file is damaged; re-encode it as "
                          "16-bit PCM from the original recording")
+    peak = float(np.abs(audio).max()) if audio.size else 0.0
+    if peak > MAX_SAMPLE_PEAK:
+        raise AudioError(f"{name}: samples far beyond full scale (±1): they reach {peak:.4g}, more than "
+                         f"{MAX_SAMPLE_PEAK:g}; a float file written without normalising would animate garbage: "
+                         "normalise it (e.g. sox --norm in.wav out.wav)")
 
 
 def read_audio(path: str | Path, sample_rate: int) -> np.ndarray:
@@ -125,6 +135,6 @@ def read_audio(path: str | Path, sample_rate: int) -> np.ndarray:
 
 def check_audio(audio: np.ndarray, sample_rate: int, name: str = "audio") -> np.ndarray:
     check_length(len(audio) / sample_rate, name)
-    _check_finite(audio, name)
+    _check_samples(audio, name)
     # Clipped or over-range input plays as full scale; the model was trained on [-1, 1].
     return np.clip(audio, -1.0, 1.0).astype(np.float32)
