@@ -109,7 +109,7 @@ class Contract:
                 train_timesteps=train_timesteps, alphas_cumprod=np.asarray(alphas, np.float64),
                 final_alphas_cumprod=f.get("scheduler.final_alphas_cumprod", float, positive=True), ddim_steps=steps,
                 initial_noise_scale=1.0 if noise_scale is None else noise_scale, timesteps=timesteps)
-        if c.n_obs > c.horizon or c.n_obs + c.n_act > c.horizon:
+        if c.n_obs < 1 or c.n_act < 1 or c.n_obs - 1 + c.n_act > c.horizon:
             raise ManifestError(f"{where}: fields windows.n_obs ({c.n_obs}) and windows.n_act ({c.n_act}) do not fit "
                                 f"windows.horizon ({c.horizon}); re-export the model")
         if version >= 2:
