@@ -103,8 +103,13 @@ def test_optional_pauses_are_skipped_without_silence_and_short_audio_still_align
     assert len(segs) >= 3 and segs[-1][1] == pytest.approx(0.03)
 
 
-def test_missing_checkpoint_tells_how_to_train(tmp_path):
-    from facepolicy.aligner import AlignerError, load_aligner
+def test_missing_checkpoint_tells_how_to_train(tmp_path, monkeypatch):
+    from facepolicy.aligner import AlignerError, align, load_aligner
+
+    monkeypatch.setattr(align, "DEFAULT_CHECKPOINT", tmp_path / "aligner.pt")
+    monkeypatch.setattr(align, "REFINED_CHECKPOINT", tmp_path / "refined.pt")
+    with pytest.raises(AlignerError, match=r"aligner\.pt; train one with `facepolicy aligner train`"):
+        load_aligner()
 
     with pytest.raises(AlignerError, match="facepolicy aligner train"):
         load_aligner(tmp_path / "none.pt")

@@ -3,13 +3,13 @@ phone classes (classes.py), trained on the synthetic corpus's exact timings (tra
 Viterbi forced alignment with a left-to-right HMM (viterbi.py, align.py).
 
     from facepolicy.aligner import load_aligner
-    aligner = load_aligner()                # data/aligner/aligner.pt; `facepolicy aligner train` makes it
+    aligner = load_aligner()                # data/aligner/refined.pt or aligner.pt; `facepolicy aligner train` makes it
     aligner.align(audio, sample_rate, phones)   # -> [(start_s, end_s, ipa)], "" = silence
 
 Imported lazily: `facepolicy` subcommands that do not align do not pay for torch."""
 from __future__ import annotations
 
-__all__ = ["Aligner", "AlignerError", "load_aligner", "DEFAULT_CHECKPOINT"]
+__all__ = ["Aligner", "AlignerError", "load_aligner", "DEFAULT_CHECKPOINT", "REFINED_CHECKPOINT"]
 
 
 def __getattr__(name: str):

@@ -1,7 +1,7 @@
 """The aligner: audio + the phones said in it (IPA) -> each phone's start and end.
 
     from facepolicy.aligner import load_aligner
-    aligner = load_aligner()                          # data/aligner/aligner.pt
+    aligner = load_aligner()                          # data/aligner/refined.pt, else aligner.pt
     aligner.align(audio, 16000, ["h", "ə", "l", "oʊ", "", "w", "ɜː", "l", "d"])
     # -> [(0.0, 0.12, ""), (0.12, 0.19, "h"), ...]    seconds; "" = silence
 
@@ -23,7 +23,8 @@ from .model import SAMPLE_RATE, FrameClassifier, ModelConfig, prepare_audio
 from .viterbi import align_scores
 
 REPO = Path(__file__).resolve().parents[3]
-DEFAULT_CHECKPOINT = REPO / "data" / "aligner" / "aligner.pt"
+DEFAULT_CHECKPOINT = REPO / "data" / "aligner" / "aligner.pt"  # `facepolicy aligner train`
+REFINED_CHECKPOINT = REPO / "data" / "aligner" / "refined.pt"  # `facepolicy aligner refine`: preferred when present
 
 
 class AlignerError(RuntimeError):
@@ -129,9 +130,12 @@ def to_16k(audio: np.ndarray, sample_rate: int) -> np.ndarray:
 
 
 def load_aligner(path: str | Path | None = None, **options) -> Aligner:
-    """The aligner stored at `path` (default data/aligner/aligner.pt). Options: prior_scale,
-    min_frames, stop_onsets (defaults from the checkpoint's own tuned settings, if any)."""
-    path = Path(path) if path is not None else DEFAULT_CHECKPOINT
+    """The aligner stored at `path` (default: data/aligner/refined.pt if refinement made one, else
+    data/aligner/aligner.pt). Options: prior_scale, min_frames, stop_onsets (default: the
+    checkpoint's own tuned settings, if any)."""
+    if path is None:
+        path = REFINED_CHECKPOINT if REFINED_CHECKPOINT.is_file() else DEFAULT_CHECKPOINT
+    path = Path(path)
     if not path.is_file():
         raise AlignerError(f"no aligner checkpoint at {path}; train one with `facepolicy aligner train` "
                            f"(about 20 CPU minutes on the synthetic corpus data/corpus-default)")

@@ -147,9 +147,9 @@ def run_check(args: argparse.Namespace, log=print) -> int:
         result["checks"]["festvox-ru"] = {"utterances": len(test), **summary(evaluate(aligner, test))}
     result["settings"] = {"prior_scale": aligner.prior_scale, "min_frames": aligner.min_frames, "stop_onsets": aligner.stop_onsets}
     if getattr(args, "save_settings", False):
-        from .align import DEFAULT_CHECKPOINT
+        from .align import DEFAULT_CHECKPOINT, REFINED_CHECKPOINT
 
-        ck_path = path or DEFAULT_CHECKPOINT
+        ck_path = path or (REFINED_CHECKPOINT if REFINED_CHECKPOINT.is_file() else DEFAULT_CHECKPOINT)
         ck = torch.load(ck_path, map_location="cpu", weights_only=True)
         ck["align_settings"] = result["settings"]
         torch.save(ck, ck_path)

@@ -17,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--seed", type=int, default=0)
     c = sub.add_parser("check", help="boundary error against festvox-ru's labels, pocketsphinx (English), the synthetic test split")
-    c.add_argument("--checkpoint", default=None, help="aligner checkpoint (default data/aligner/aligner.pt)")
+    c.add_argument("--checkpoint", default=None,
+                   help="aligner checkpoint (default data/aligner/refined.pt if present, else data/aligner/aligner.pt)")
     c.add_argument("--data", default="data/corpus-default", help="corpus for the synthetic check")
     c.add_argument("--json", default="data/aligner/check.json")
     c.add_argument("--only", nargs="*", default=None, choices=["festvox-ru", "english", "synthetic"])
