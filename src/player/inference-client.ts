@@ -55,7 +55,8 @@ export class InferenceClient {
   private open = new Set<number>();
   /** Messages for a worker that is being restarted (sent once it is ready). */
   private queue: [ToWorker, Transferable[]][] | undefined;
-  private lastHeard = 0;
+  /** When the oldest unanswered ping was sent (undefined: the worker has answered since). */
+  private waitingSince?: number;
   private pingTimer?: ReturnType<typeof setInterval>;
   private deaths: number[] = [];
   private terminated = false;
@@ -97,7 +98,7 @@ export class InferenceClient {
     return ready.then((info) => {
       worker.onmessage = (e: MessageEvent<FromWorker>) => {
         if (worker !== this.worker) return;
-        this.lastHeard = performance.now();
+        this.waitingSince = undefined; // any message shows it is alive
         this.dispatch(e.data);
       };
       worker.onerror = (e) => {
@@ -109,19 +110,25 @@ export class InferenceClient {
     });
   }
 
-  /** Pings the worker; silence past the deadline counts as a hang. */
+  /**
+   * Pings the worker; a ping unanswered (and no other message) for `hangMs` counts as a hang.
+   * Measured from the ping, not from the last message, so a page whose timers the browser
+   * throttles (a hidden tab ticks once a minute) is not taken for a hung worker.
+   */
   private watch(): void {
-    this.lastHeard = performance.now();
+    this.waitingSince = undefined;
     clearInterval(this.pingTimer);
     this.pingTimer = setInterval(() => {
       if (this.queue || this.terminated) return; // restarting: the new worker is not watched yet
+      const now = performance.now();
       // A self-test runs a whole golden stream and posts nothing until it is done.
-      if (this.selfTests.size) this.lastHeard = performance.now();
-      if (performance.now() - this.lastHeard > this.hangMs) {
+      if (this.selfTests.size) { this.waitingSince = undefined; return; }
+      if (this.waitingSince === undefined) {
+        this.waitingSince = now;
+        this.worker.postMessage({ type: 'ping' } satisfies ToWorker);
+      } else if (now - this.waitingSince > this.hangMs) {
         this.died('worker-hung', `The face's inference worker stopped answering (nothing for ${Math.round(this.hangMs / 1000)} s)`);
-        return;
       }
-      this.worker.postMessage({ type: 'ping' } satisfies ToWorker);
     }, Math.min(PING_MS, this.hangMs / 3));
   }
 
@@ -159,7 +166,7 @@ export class InferenceClient {
       this.info = info;
       const queued = this.queue ?? [];
       this.queue = undefined;
-      this.lastHeard = performance.now();
+      this.waitingSince = undefined;
       for (const [m, t] of queued) this.worker.postMessage(m, t);
     }, (e: unknown) => {
       this.queue = undefined;
