@@ -102,6 +102,14 @@ def test_a_files_key_that_leaves_the_folder_is_refused(tmp_path):
     refused(make_model(tmp_path, edit), r"field files \(key '\.\./outside\.onnx'\)", r"'\.\.' component")
 
 
+def test_a_manifest_symlinked_from_outside_is_refused(tmp_path):
+    folder = make_model(tmp_path)
+    (tmp_path / "elsewhere.json").write_bytes((folder / "manifest.json").read_bytes())
+    (folder / "manifest.json").unlink()
+    os.symlink(tmp_path / "elsewhere.json", folder / "manifest.json")
+    refused(folder, r"manifest\.json: a symlink to .*elsewhere\.json, outside the model folder")
+
+
 def test_a_graph_that_is_not_a_string_is_refused(tmp_path):
     refused(make_model(tmp_path, _graph(["denoiser.onnx"], listed=False)),
             r"field graphs\.denoiser\.file is a list, expected a string")
@@ -224,8 +232,11 @@ def _digest(value):
     (_set("windows", 5), r"field windows is a number \(5\), expected an object"),
     (_set("windows.horizon", "16"), r"field windows\.horizon is a string \(\"16\"\), expected an integer"),
     (_set("windows.horizon", 16.5), r"field windows\.horizon is a number \(16\.5\), expected an integer"),
-    (_set("windows.n_obs", 0), r"field windows\.n_obs is 0, expected a value >= 1"),
+    (_set("windows.n_obs", 0), r"field windows\.n_obs is 0, expected a value in \[1, 4096\]"),
     (_set("windows.n_act", 40), r"windows\.n_obs \(8\) and windows\.n_act \(40\) do not fit windows\.horizon"),
+    (_set("vertex_count", 10**12), r"field vertex_count is 1000000000000, expected a value in \[1, 1000000\]"),
+    (_set("windows.audio_window", 10**400), r"field windows\.audio_window is 1{1}0{400}, expected a value in \[1, 960000\]"),
+    (_set("scheduler.default_steps", 101), r"field scheduler\.default_steps is 101, expected a value in \[1, 100\]"),
     (_set("fps", None), r"field fps is null, expected a number"),
     (_set("fps", float("nan")), r"field fps is a number \(NaN\), expected a number \(finite\)"),
     (_set("fps", -30), r"field fps is -30\.0, expected a value > 0"),

@@ -80,12 +80,14 @@ class Contract:
         is a ManifestError naming `where` and the field."""
         f = _Fields(m, where)
         version = f.get("schema_version", int)
-        steps = f.get("scheduler.ddim_steps" if version >= 2 else "scheduler.default_steps", int, minimum=1)
-        fps = f.get("fps", float, positive=True)
-        sample_rate = f.get("sample_rate", int, minimum=1)
-        train_timesteps = f.get("scheduler.train_timesteps", int, minimum=1)
+        # Upper bounds far above any model keep a hostile manifest from sizing huge buffers.
+        train_timesteps = f.get("scheduler.train_timesteps", int, minimum=1, maximum=100_000)
+        steps = f.get("scheduler.ddim_steps" if version >= 2 else "scheduler.default_steps", int, minimum=1,
+                      maximum=train_timesteps)
+        fps = f.get("fps", float, positive=True, maximum=1000.0)
+        sample_rate = f.get("sample_rate", int, minimum=1, maximum=384_000)
         alphas = f.get("scheduler.alphas_cumprod", list)
-        if len(alphas) != train_timesteps:
+        if not isinstance(alphas, list) or len(alphas) != train_timesteps:
             raise ManifestError(f"{where}: field scheduler.alphas_cumprod has {len(alphas)} values, but "
                                 f"scheduler.train_timesteps is {train_timesteps}; re-export the model")
         for i in range(len(alphas)):
@@ -101,9 +103,11 @@ class Contract:
             timesteps[int(k)] = [f.get(f"scheduler.timesteps.{k}.{i}", int, minimum=0, maximum=train_timesteps - 1)
                                  for i in range(len(ts))]
         noise_scale = f.get("scheduler.initial_noise_scale", float, optional=True)
-        c = cls(fps=fps, sample_rate=sample_rate, vertex_count=f.get("vertex_count", int, minimum=1),
-                **{k: f.get(f"windows.{k}", int, minimum=1) for k in ("horizon", "n_obs", "n_act", "audio_window")},
-                **{k: f.get(f"windows.{k}", int, minimum=0) for k in ("audio_left", "audio_right")},
+        most_samples = 60 * sample_rate  # a window of a minute
+        c = cls(fps=fps, sample_rate=sample_rate, vertex_count=f.get("vertex_count", int, minimum=1, maximum=1_000_000),
+                **{k: f.get(f"windows.{k}", int, minimum=1, maximum=4096) for k in ("horizon", "n_obs", "n_act")},
+                audio_window=f.get("windows.audio_window", int, minimum=1, maximum=most_samples),
+                **{k: f.get(f"windows.{k}", int, minimum=0, maximum=most_samples) for k in ("audio_left", "audio_right")},
                 eps=f.get("actions.eps", float, positive=True), beta=f.get("actions.beta", float, positive=True),
                 leak=f.get("actions.leak", float, minimum=0.0, maximum=1.0),
                 train_timesteps=train_timesteps, alphas_cumprod=np.asarray(alphas, np.float64),
@@ -279,6 +283,8 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
     where = str(path)
     if not path.is_file():
         raise ManifestError(f"{path}: missing; export a model with `facepolicy export`")
+    if not path.resolve().is_relative_to(folder.resolve()):
+        raise ManifestError(f"{path}: a symlink to {path.resolve()}, outside the model folder; copy it into the folder")
     manifest = _read_json(path)
     f = _Fields(manifest, where)
     version = manifest.get("schema_version")
