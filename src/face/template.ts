@@ -3,6 +3,7 @@ import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { KTX2Loader } from 'three/examples/jsm/loaders/KTX2Loader.js';
 import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
 import { FacePolicyError } from '../core/errors';
+import { checkGltfUris } from './gltf-uris';
 
 /** The loaded template: the whole scene (eyes, teeth, ...) plus the one mesh the model drives. */
 export interface FaceTemplate {
@@ -70,6 +71,7 @@ export async function parseGltf(data: ArrayBuffer, url: string, opts: Omit<Templ
  * dropped: the model supplies whole vertex frames, and leftover influences would add on top.
  */
 export async function loadTemplate(data: ArrayBuffer, url: string, opts: TemplateLoadOptions): Promise<FaceTemplate> {
+  checkGltfUris(data, url);
   let scene: THREE.Group;
   try {
     scene = await parseGltf(data, url, opts);

@@ -6,6 +6,7 @@ import { validateManifest, type Manifest } from '../../src/core/manifest';
 import { checkModelPath, modelPathProblem } from '../../src/core/model-paths';
 import { loadModel } from '../../src/player/model-loader';
 import { checkModelFolder, resolveModelFile } from '../../src/player/model-paths';
+import { checkGltfUris } from '../../src/face/gltf-uris';
 import { MODEL_DIR, readBuffer } from './golden';
 
 const BASE = 'http://localhost/models/default/';
@@ -132,5 +133,38 @@ describe('loading a hostile model folder', () => {
     const err = await loadModel(BASE, undefined, diskFetch([], (m) => { delete m.files[m.template.file]; }, 'template.glb')).catch((e) => e);
     expect(err.code).toBe('hash-mismatch');
     expect(err.message).toMatch(/template\.glb failed its integrity check/);
+  });
+});
+
+describe('the template\'s own resources', () => {
+  /** A .glb whose JSON chunk is `json` (no binary chunk). */
+  const glb = (json: object) => {
+    const text = new TextEncoder().encode(JSON.stringify(json).padEnd(Math.ceil(JSON.stringify(json).length / 4) * 4, ' '));
+    const b = new Uint8Array(20 + text.length);
+    const v = new DataView(b.buffer);
+    b.set([0x67, 0x6c, 0x54, 0x46]); v.setUint32(4, 2, true); v.setUint32(8, b.length, true);
+    v.setUint32(12, text.length, true); v.setUint32(16, 0x4e4f534a, true); b.set(text, 20);
+    return b.buffer;
+  };
+  const url = `${BASE}template.glb`;
+
+  it('the shipped template (everything embedded) passes', () => {
+    expect(() => checkGltfUris(readBuffer(resolve(MODEL_DIR, 'template.glb')), url)).not.toThrow();
+  });
+
+  it('embedded and in-folder resources pass', () => {
+    expect(() => checkGltfUris(glb({ buffers: [{ byteLength: 4, uri: 'data:application/octet-stream;base64,AAAAAA==' }], images: [{ uri: 'textures/skin.png' }, { bufferView: 0 }] }), url)).not.toThrow();
+  });
+
+  it.each([
+    ['images', 'https://evil.example/skin.png', /scheme \(https:\)/],
+    ['images', '../../secret.png', /climbs out of the model folder/],
+    ['buffers', '//evil.example/head.bin', /protocol-relative/],
+    ['buffers', 'blob:http://localhost/1', /scheme \(blob:\)/],
+  ])('a template whose %s uri is %s is refused, naming it', (kind, uri, why) => {
+    const e = (() => { try { checkGltfUris(glb({ [kind]: [{ uri }] }), url); } catch (x) { return x as FacePolicyError; } })();
+    expect(e?.code).toBe('template-invalid');
+    expect(e!.message).toContain(`The template ${url} refers to ${kind}[0].uri ${JSON.stringify(uri)}, which `);
+    expect(e!.message).toMatch(why);
   });
 });
