@@ -152,6 +152,7 @@ def test_tiny_model_trains_and_aligns(tiny_corpus, tmp_path):
     audio = u.samples()
     result = aligner.align(audio, 16000, [p for p in phones if p])
     assert result[0][0] == 0.0 and result[-1][1] == pytest.approx(len(audio) / 16000)
+    assert all(type(s) is float and type(e) is float and isinstance(p, str) for s, e, p in result)
     assert all(e > s for s, e, _ in result) and all(a[1] == pytest.approx(b[0]) for a, b in zip(result, result[1:]))
     assert [p for *_, p in result if p] == [p for p in phones if p]
     spans = aligner.align_indexed(audio, 16000, phones)

@@ -88,7 +88,7 @@ class Aligner:
         out: list[tuple[float, float, str]] = []
         for (s, e), p in zip(spans, phones):
             if e > s:
-                out.append((s, e, p))
+                out.append((float(s), float(e), p))
         if not out or out[0][0] > 0:
             out.insert(0, (0.0, out[0][0] if out else duration, ""))
         if out[-1][1] < duration - 1e-9:
