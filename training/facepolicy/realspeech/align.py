@@ -73,13 +73,23 @@ def aligner_for(language: str, choice: str, project_available: bool) -> str | No
     return "pocketsphinx" if is_english(language) else ("project" if project_available else None)
 
 
+def project_checkpoint() -> Path | None:
+    """The checkpoint `facepolicy.aligner.load_aligner()` loads: the refined one where refinement
+    made it, else the trained one; None without the package or a checkpoint."""
+    try:
+        from .. import aligner as project
+    except ImportError:
+        return None
+    for name in ("REFINED_CHECKPOINT", "DEFAULT_CHECKPOINT"):
+        path = getattr(project, name, None) if name in getattr(project, "__all__", [name]) else None
+        if path is not None and Path(path).is_file():
+            return Path(path)
+    return None
+
+
 def project_aligner_available() -> bool:
     """The project's any-language aligner (facepolicy.aligner) exists and has a trained checkpoint."""
-    try:
-        from ..aligner import DEFAULT_CHECKPOINT, load_aligner  # noqa: F401
-    except (ImportError, AttributeError):
-        return False
-    return Path(DEFAULT_CHECKPOINT).is_file()
+    return project_checkpoint() is not None
 
 
 # espeak-ng's English IPA -> the ARPAbet of pocketsphinx's en-us model, for words its dictionary lacks.
@@ -149,11 +159,12 @@ class _Project:
     def __init__(self):
         import hashlib
 
-        from ..aligner import DEFAULT_CHECKPOINT, load_aligner
+        from ..aligner import load_aligner
 
-        self.aligner = load_aligner()
-        # Alignments by another checkpoint are stale: a retrained aligner re-aligns everything.
-        self.identity = "facepolicy.aligner " + hashlib.sha256(Path(DEFAULT_CHECKPOINT).read_bytes()).hexdigest()[:16]
+        path = project_checkpoint()
+        self.aligner = load_aligner(path)
+        # Alignments by another checkpoint are stale: a retrained or refined aligner re-aligns everything.
+        self.identity = "facepolicy.aligner " + hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
     def __call__(self, audio: np.ndarray, sr: int, text: str, language: str):
         from .phones import transcript_phones
