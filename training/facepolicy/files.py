@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 # What `facepolicy train` writes beside its checkpoints; `facepolicy export` embeds it as the
@@ -18,3 +19,16 @@ def write_json_atomic(path: str | Path, data) -> Path:
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def replace_folder(tmp: Path, out: Path) -> None:
+    """Put the finished folder `tmp` in place of `out`: the old one is moved aside first and
+    removed only once the new one stands, so no moment leaves `out` half-written."""
+    old = out.with_name(out.name + ".old")
+    if out.exists():
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
+    os.replace(tmp, out)
+    if old.exists():
+        shutil.rmtree(old)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
+from ..realspeech.sources import FESTVOX_ROOT, FESTVOX_RU_TO_IPA
 from .align import REPO, to_16k
 
 DEBS = REPO / "data" / "cache" / "realspeech" / "debs"
@@ -22,17 +23,6 @@ SOURCES = REPO / "data" / "aligner" / "sources"
 # 16 kHz WAVs `facepolicy realspeech convert` made (silence at the ends trimmed): read when there,
 # since decoding each G.722 file with ffmpeg is slow on a busy machine.
 CONVERTED = REPO / "data" / "cache" / "realspeech" / "converted"
-FESTVOX_DIR = "usr/share/festival/voices/russian/msu_ru_nsh_clunits"
-# festvox-ru's msu_ru phone set (festvox/msu_ru_nsh_phoneset.scm) in IPA: doubled letters are
-# the soft (palatalised) consonants; aa..uu stressed vowels, a e i y u reduced, ae ay ur twice reduced.
-FESTVOX_RU_TO_IPA = {
-    "pau": "", "ii": "i", "yy": "ɨ", "uu": "u", "ee": "e", "oo": "o", "aa": "a",
-    "a": "ɐ", "e": "e", "i": "ɪ", "y": "ɨ", "u": "ʊ", "ae": "ə", "ay": "ɪ", "ur": "ʊ",
-    "p": "p", "pp": "pʲ", "b": "b", "bb": "bʲ", "t": "t", "tt": "tʲ", "d": "d", "dd": "dʲ", "k": "k", "kk": "kʲ",
-    "g": "ɡ", "gg": "ɡʲ", "c": "ts", "ch": "tɕ", "f": "f", "ff": "fʲ", "v": "v", "vv": "vʲ", "s": "s", "ss": "sʲ",
-    "z": "z", "zz": "zʲ", "sh": "ʂ", "sch": "ɕː", "zh": "ʐ", "h": "x", "hh": "xʲ", "m": "m", "mm": "mʲ", "n": "n",
-    "nn": "nʲ", "l": "ɫ", "ll": "lʲ", "r": "r", "rr": "rʲ", "j": "j",
-}
 ASTERISK_VOICES = {"en": "en_US_f_Allison", "es": "es_MX_f_Allison", "fr": "fr_CA_f_June", "it": "it_IT_m_Carlo",
                    "ru": "ru_RU_f_IvrvoiceRU"}
 ESPEAK_VOICE = {"en": "en-us", "es": "es", "fr": "fr", "it": "it", "ru": "ru"}
@@ -87,7 +77,7 @@ def parse_lab(text: str) -> list[tuple[float, float, str]]:
 
 def festvox_ru(limit: int | None = None) -> list[RealUtterance]:
     """festvox-ru's 620 utterances with their phone labels in IPA."""
-    base = unpacked("festvox-ru") / FESTVOX_DIR
+    base = unpacked("festvox-ru") / FESTVOX_ROOT
     texts = {m.group(1): m.group(2).replace("+", "") for m in
              re.finditer(r'\(\s*(\S+)\s+"((?:[^"\\]|\\.)*)"\s*\)', (base / "etc/txt.done.data").read_text(encoding="utf-8"))}
     out = []

@@ -18,6 +18,7 @@ import soundfile as sf
 from scipy.signal import resample_poly
 
 from ..animation import SpeakerStyle, UpperFaceModel, animate
+from ..files import replace_folder
 from ..speech.base import EngineUnavailable, Speech, SynthesisError, Voice
 from ..template import SHIPPED_TEMPLATE, Template, load_template
 from .splits import assign_splits
@@ -201,14 +202,7 @@ def generate(out: str | Path, size: str, seed: int = 0, workers: int = 2, templa
     manifest = build_manifest(results, voices, splits, held, size, seed, workers, time.time() - t0, template, unavailable)
     manifest["failed"] = dict(sorted(failed.items()))
     (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False))
-    old = out.with_name(out.name + ".old")
-    if out.exists():
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(out, old)
-    os.replace(tmp, out)
-    if old.exists():
-        shutil.rmtree(old)
+    replace_folder(tmp, out)
     return manifest
 
 

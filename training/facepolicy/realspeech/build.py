@@ -22,6 +22,7 @@ import numpy as np
 import soundfile as sf
 
 from ..corpus.generate import FORMAT, FPS, SAMPLE_RATE, VERSION, stable_int
+from ..files import replace_folder
 from .align import aligned_path, aligner_for, load_alignments, project_aligner_available
 from .convert import converted_dir, load_records
 from .sources import FESTVOX_RU_TO_IPA, SOURCES, Source, parse_festvox_lab
@@ -252,14 +253,7 @@ def build(out: Path, sources: list[Source], cache: Path, aligner: str = "auto", 
     manifest["inputs"] = inputs
     (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, ensure_ascii=False), encoding="utf-8")
     (tmp / "NOTICE").write_text(notice_text(manifest), encoding="utf-8")
-    old = out.with_name(out.name + ".old")
-    if out.exists():
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(out, old)
-    os.replace(tmp, out)
-    if old.exists():
-        shutil.rmtree(old)
+    replace_folder(tmp, out)
     return manifest
 
 
