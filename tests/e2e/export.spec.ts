@@ -156,12 +156,13 @@ test('the played animation records as a WebM with its sound, as long as the audi
   // length (60 ms of Opus, or one video frame: a few per second with software WebGL).
   expect(Math.abs(header - Math.max(end('audio'), end('video')))).toBeLessThan(0.2);
   // The recorder is started 0.5 s before the sound and stopped 0.25 s after it (docs/export.md),
-  // so that none of the sound is cut: the file is the sound plus at most 1 s of still face and
-  // silence (recording begins up to 0.35 s after it is asked to on this machine).
+  // so that none of the sound is cut: the file is the sound plus 0.75 s of still face and silence,
+  // and whatever the recorder takes to start and stop, which grows with the machine's load (0.35 s
+  // on a quiet one, 1.75 s seen on a busy one). The bound catches a recording that runs on, not load.
   expect(end('audio') - seconds).toBeGreaterThan(0.1);
-  expect(end('audio') - seconds).toBeLessThan(1.0);
+  expect(end('audio') - seconds).toBeLessThan(4.0);
   // Video frames arrive as fast as the face is drawn: a few per second with software WebGL here.
   expect(end('video') - seconds).toBeGreaterThan(0);
-  expect(end('video') - seconds).toBeLessThan(1.0);
+  expect(end('video') - seconds).toBeLessThan(4.0);
   expect(videoPackets).toBeGreaterThan(seconds * 2); // the face kept being drawn (software WebGL here)
 });

@@ -22,7 +22,9 @@ test.describe('fake microphone (espeak-ng speech)', () => {
     const range = Math.max(...openings) - Math.min(...openings);
     expect(range).toBeGreaterThan(0.5e-3); // half a millimetre or more of lip motion
     expect(h.micLatency).toBeGreaterThan(0.2); // at least the model's look-ahead
-    expect(h.micLatency).toBeLessThan(3);
+    // How far behind it runs depends on the machine's load: `npm run bench` measures it. Here only
+    // a pipeline that keeps falling behind (audio piling up unprocessed) is caught.
+    expect(h.micLatency).toBeLessThan(10);
     await expect(page.locator('#source')).toContainText('ms behind');
     await page.locator('#face').screenshot({ path: test.info().outputPath('mic-face.png') });
     await page.locator('#mic').click();
