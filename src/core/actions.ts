@@ -1,5 +1,5 @@
 /**
- * Actions and their exact inverse, a line-for-line port of training/facepolicy/policy/actions.py
+ * Actions and their exact inverse, a line-for-line port of training/facepolicy/contract/actions.py
  * (the reference; see its docstring for the maths). Norms and the Newton solve run in float64
  * (JS numbers); results are rounded to float32 where the reference casts, so that both runtimes
  * produce the same bits and the golden vectors can be compared tightly.

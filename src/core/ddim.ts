@@ -1,5 +1,5 @@
 /**
- * The DDIM sampler (eta = 0) of training/facepolicy/policy/diffusion.py. The schedule itself
+ * The DDIM sampler (eta = 0) of training/facepolicy/contract/ddim.py. The schedule itself
  * (alpha-bar per training timestep) comes from the manifest, so this file holds no model numbers.
  */
 

@@ -30,7 +30,7 @@ export interface StepRecord {
 export type NoiseSource = (stepIndex: number, length: number) => Float32Array;
 
 /**
- * The streaming policy loop of training/facepolicy/policy/stream.py, step for step:
+ * The streaming policy loop of training/facepolicy/contract/stream.py, step for step:
  * frame n is the face at n / fps; x^0 and the history before it are the template; the step at
  * current frame c reads audio [audioWindowStart(c), + W) (core/windows.ts),
  * observes x^{c-N_obs+1} .. x^c, denoises H actions with K DDIM steps, executes the N_act actions
