@@ -8,7 +8,8 @@
  * docs/embedding.md has the whole API, the asset layout and the Content-Security-Policy it needs.
  */
 export { createFace } from './embed/create';
-export { FacePolicyElement, defineFacePolicyElement } from './embed/element';
+export { FacePolicyElement, defineFacePolicyElement, type FacePolicyElementEventMap, type ProgressDetail } from './embed/element';
+export type { FacePolicyAttributeName, FacePolicyAttributes, FacePolicyProperties } from './embed/attributes';
 export { ARKIT_BLENDSHAPES, applyArkitWeights, createArkitSolver, solveArkitWeights } from './face/arkit-solve';
 export type { ArkitSolver } from './face/arkit-solve';
 export { decodeFramesFile } from './export/frames-file';

@@ -3,6 +3,11 @@ import type { CameraOptions } from '../face/FaceRenderer';
 import type { AudioInput, FaceEventMap, FaceOptions } from '../player/events';
 import { FacePlayer } from '../player/face-player';
 import type { LoadProgress } from '../player/model-loader';
+import { FacePolicyError } from '../core/errors';
+import { defineReflectedProperties, upgradeProperties, type FacePolicyProperties } from './attributes';
+import { ProgressFraction, type ProgressDetail } from './progress';
+
+export type { ProgressDetail } from './progress';
 
 // Constructed stylesheets: no <style> element, so a strict style-src needs no 'unsafe-inline',
 // and nothing leaks into (or in from) the host page.
@@ -17,6 +22,9 @@ canvas { display: block; width: 100%; height: 100%; touch-action: none; outline:
 `;
 let sheet: CSSStyleSheet | undefined;
 
+/** The events of `<face-policy>`: those of FacePlayer, with `progress` carrying its fraction. */
+export type FacePolicyElementEventMap = Omit<FaceEventMap, 'progress'> & { progress: CustomEvent<ProgressDetail> };
+
 const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
   'camera-yaw': 'yaw', 'camera-pitch': 'pitch', 'camera-distance': 'distance', 'camera-fov': 'fov',
 };
@@ -24,16 +32,26 @@ const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
 /**
  * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
  * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin), assets (base URL of the library's runtime files),
- * steps, backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
- * camera-distance, camera-fov. Events (on the element): progress, ready, backend, frame, error, end.
+ * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
+ * camera-distance, camera-fov; each is also a property in camelCase (`ddimSteps`, `cameraYaw`, …)
+ * that reads and sets the attribute. Events (on the element): progress (with `fraction`, 0..1),
+ * ready, backend, frame, step, status, error (`code`, `message`), end.
  */
+export interface FacePolicyElement extends FacePolicyProperties {}
 export class FacePolicyElement extends HTMLElement {
-  static observedAttributes = ['model', 'src', 'steps', 'background', 'arkit', ...Object.keys(CAMERA_ATTRIBUTES)];
+  static observedAttributes = ['model', 'src', 'ddim-steps', 'steps', 'background', 'arkit', ...Object.keys(CAMERA_ATTRIBUTES)];
 
   private readonly canvas: HTMLCanvasElement;
   private readonly status: HTMLElement;
   private face?: FacePlayer;
   private disposeTimer?: ReturnType<typeof setTimeout>;
+  /** The current load's progress (the fraction never goes back within one load). */
+  private readonly progress = new ProgressFraction();
+  /**
+   * The FacePlayer fires its events here; they are fired on the element, `progress` with its
+   * fraction added and a last `progress` of exactly 1 just before `ready`.
+   */
+  private readonly relay: EventTarget = { dispatchEvent: (e: Event) => this.relayEvent(e), addEventListener() {}, removeEventListener() {} };
 
   constructor() {
     super();
@@ -51,11 +69,18 @@ export class FacePolicyElement extends HTMLElement {
     root.append(this.canvas, this.status);
   }
 
-  override addEventListener<K extends keyof FaceEventMap>(type: K, listener: (this: FacePolicyElement, e: FaceEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
+  override addEventListener<K extends keyof FacePolicyElementEventMap>(type: K, listener: (this: FacePolicyElement, e: FacePolicyElementEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
   override addEventListener<K extends keyof HTMLElementEventMap>(type: K, listener: (this: FacePolicyElement, e: HTMLElementEventMap[K]) => void, options?: boolean | AddEventListenerOptions): void;
   override addEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | AddEventListenerOptions): void;
   override addEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | AddEventListenerOptions): void {
     super.addEventListener(type, listener, options);
+  }
+
+  override removeEventListener<K extends keyof FacePolicyElementEventMap>(type: K, listener: (this: FacePolicyElement, e: FacePolicyElementEventMap[K]) => void, options?: boolean | EventListenerOptions): void;
+  override removeEventListener<K extends keyof HTMLElementEventMap>(type: K, listener: (this: FacePolicyElement, e: HTMLElementEventMap[K]) => void, options?: boolean | EventListenerOptions): void;
+  override removeEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | EventListenerOptions): void;
+  override removeEventListener(type: string, listener: EventListenerOrEventListenerObject, options?: boolean | EventListenerOptions): void {
+    super.removeEventListener(type, listener, options);
   }
 
   /** The FacePlayer behind the element (created when the element is connected). */
@@ -71,7 +96,7 @@ export class FacePolicyElement extends HTMLElement {
       model: this.getAttribute('model') ?? undefined,
       assetsBase: this.getAttribute('assets') ?? undefined,
       allowCrossOrigin: this.hasAttribute('allow-cross-origin'),
-      ddimSteps: num('steps'),
+      ddimSteps: num(this.hasAttribute('ddim-steps') ? 'ddim-steps' : 'steps'),
       backend: (this.getAttribute('backend') as BackendPreference | null) ?? undefined,
       threads: num('threads'),
       background: this.getAttribute('background') ?? undefined,
@@ -84,12 +109,13 @@ export class FacePolicyElement extends HTMLElement {
   connectedCallback(): void {
     clearTimeout(this.disposeTimer);
     if (this.face) return;
+    upgradeProperties(this);
     const opts = this.options();
     if (opts.backend && !['auto', 'wasm', 'webgpu'].includes(opts.backend)) {
       this.showStatus('error', `backend="${opts.backend}" is not one of auto, wasm, webgpu.`);
       opts.backend = 'auto';
     }
-    this.face = new FacePlayer(this.canvas, opts, this);
+    this.face = new FacePlayer(this.canvas, opts, this.relay);
     this.addEventListener('progress', this.onProgress);
     this.addEventListener('ready', this.onReady);
     this.addEventListener('error', this.onError);
@@ -112,13 +138,17 @@ export class FacePolicyElement extends HTMLElement {
     if (!face || old === value) return;
     if (name === 'model' && value) void this.loadModel();
     else if (name === 'src' && value && this.hasAttribute('autoplay') && face.ready) void this.playUrl(value).catch(() => {});
-    else if (name === 'steps' && value) this.guard(() => face.setDdimSteps(Number(value)));
+    else if (name === 'ddim-steps' || name === 'steps') {
+      const steps = this.ddimSteps ?? face.manifest?.scheduler.ddim_steps; // ddim-steps, else steps, else the model's
+      if (steps !== undefined && (name === 'ddim-steps' || !this.hasAttribute('ddim-steps'))) this.guard(() => face.setDdimSteps(steps));
+    }
     else if (name === 'background' && value) face.setBackground(value);
     else if (name === 'arkit') this.guard(() => face.setArkit(value !== null));
     else if (name in CAMERA_ATTRIBUTES) face.setCamera({ [CAMERA_ATTRIBUTES[name]]: value === null ? undefined : Number(value) });
   }
 
   private async loadModel(): Promise<void> {
+    this.progress.reset();
     try {
       await this.face!.load(this.getAttribute('model')!);
     } catch {
@@ -129,7 +159,12 @@ export class FacePolicyElement extends HTMLElement {
   }
 
   private guard(fn: () => void): void {
-    try { fn(); } catch (e) { this.showStatus('error', (e as Error).message); }
+    try {
+      fn();
+    } catch (e) {
+      if (e instanceof FacePolicyError) this.dispatchEvent(new CustomEvent('error', { detail: { code: e.code, message: e.message } }));
+      else this.showStatus('error', (e as Error).message);
+    }
   }
 
   private requireFace(): FacePlayer {
@@ -140,7 +175,9 @@ export class FacePolicyElement extends HTMLElement {
   /** Loads a model folder (default: the `model` attribute). */
   load(modelUrl?: string): Promise<void> {
     if (modelUrl) this.setAttribute('model', modelUrl); // attributeChangedCallback loads it
-    return modelUrl ? this.requireFace().loaded() : this.requireFace().load();
+    if (modelUrl) return this.requireFace().loaded();
+    this.progress.reset();
+    return this.requireFace().load();
   }
 
   playFile(file: Blob, name?: string): Promise<void> {
@@ -183,9 +220,17 @@ export class FacePolicyElement extends HTMLElement {
     this.status.textContent = text;
   }
 
+  private relayEvent(e: Event): boolean {
+    if (e.type === 'progress') {
+      return this.dispatchEvent(new CustomEvent('progress', { detail: this.progress.bytes((e as CustomEvent<LoadProgress>).detail) }));
+    }
+    if (e.type === 'ready') this.dispatchEvent(new CustomEvent('progress', { detail: this.progress.ready() }));
+    return this.dispatchEvent(new CustomEvent(e.type, { detail: (e as CustomEvent).detail }));
+  }
+
   private readonly onProgress = (e: Event) => {
-    const p = (e as CustomEvent<LoadProgress>).detail;
-    this.showStatus('info', `Loading model… ${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB`);
+    const p = (e as CustomEvent<ProgressDetail>).detail;
+    this.showStatus('info', `Loading model… ${Math.round(p.fraction * 100)} % (${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB)`);
   };
 
   private readonly onReady = () => {
@@ -196,6 +241,8 @@ export class FacePolicyElement extends HTMLElement {
     this.showStatus('error', (e as CustomEvent<{ message: string }>).detail.message);
   };
 }
+
+defineReflectedProperties(FacePolicyElement.prototype);
 
 /** Registers the element under `name` (default `face-policy`); a second call is a no-op. */
 export function defineFacePolicyElement(name = 'face-policy'): void {

@@ -239,6 +239,79 @@ test('without cross-origin isolation the face runs single-threaded WASM and stil
   expect(await violations(page, csp)).toEqual([]);
 });
 
+test('the element as frameworks use it: properties reflect attributes, progress is a fraction ending at 1, errors carry a code', async ({ page }) => {
+  test.setTimeout(90_000);
+  // Every <face-policy>'s progress and ready, in order, from the first byte (a capture listener sees non-bubbling events).
+  await page.addInitScript(() => {
+    const seen: any[] = ((window as any).__loads = []);
+    for (const type of ['progress', 'ready']) {
+      window.addEventListener(type, (e: any) => {
+        if (e.target?.tagName === 'FACE-POLICY') seen.push({ id: e.target.id, type, detail: type === 'progress' ? e.detail : null });
+      }, true);
+    }
+  });
+  await page.goto(`${plain}/examples/two-faces/`);
+  await page.waitForFunction(() => ['a', 'b'].every((id) => (window as any).faces?.[id]?.player?.ready), null, { timeout: 90_000 });
+  const loads: { id: string; type: string; detail: any }[] = await page.evaluate(() => (window as any).__loads);
+  for (const id of ['a', 'b']) {
+    const events = loads.filter((e) => e.id === id);
+    const fractions = events.filter((e) => e.type === 'progress').map((e) => e.detail.fraction as number);
+    console.log(`face ${id}: ${fractions.length} progress events, fractions ${fractions.slice(0, 3).map((f) => f.toFixed(3))} … ${fractions.slice(-2)}`);
+    expect(fractions.length).toBeGreaterThan(0);
+    for (let i = 1; i < fractions.length; i++) expect(fractions[i]).toBeGreaterThanOrEqual(fractions[i - 1]);
+    expect(fractions.every((f) => f >= 0 && f <= 1)).toBe(true);
+    expect(fractions.filter((f) => f === 1)).toHaveLength(1); // exactly 1 once, last, just before ready
+    expect(events.at(-2)!.detail.fraction).toBe(1);
+    expect(events.at(-1)!.type).toBe('ready');
+    for (const e of events.filter((e) => e.type === 'progress')) expect(e.detail).toEqual(expect.objectContaining({ loaded: expect.any(Number), total: expect.any(Number), file: expect.any(String) }));
+  }
+  // Face A downloaded the model (B shared it): its byte counts reach the model's size.
+  const last = loads.filter((e) => e.id === 'a' && e.type === 'progress').at(-1)!.detail;
+  expect(last.loaded).toBeGreaterThan(1e6);
+  expect(last.loaded).toBe(last.total);
+
+  const r = await page.evaluate(async () => {
+    const a = (window as any).faces.a;
+    const out: Record<string, any> = {};
+    const within = <T,>(p: Promise<T>, what: string) => Promise.race([p, new Promise<T>((_, fail) => setTimeout(() => fail(new Error(`no ${what} within 20 s`)), 20_000))]);
+    a.ddimSteps = 3;
+    out.ddimAttr = a.getAttribute('ddim-steps');
+    out.playerSteps = a.player.ddimSteps;
+    a.setAttribute('steps', '2'); // the old name: ddim-steps still wins
+    out.afterAlias = [a.ddimSteps, a.player.ddimSteps];
+    a.ddimSteps = null;
+    out.removed = [a.hasAttribute('ddim-steps'), a.hasAttribute('steps'), a.player.ddimSteps];
+    out.defaultSteps = a.player.manifest.scheduler.ddim_steps;
+    a.cameraYaw = 20;
+    a.arkit = true;
+    out.attrs = [a.getAttribute('camera-yaw'), a.getAttribute('arkit'), a.backend, a.textures, a.model];
+    a.arkit = false;
+    out.arkitOff = a.hasAttribute('arkit');
+    // A step count the model lacks: an error event with a code.
+    const error = new Promise<any>((ok) => a.addEventListener('error', (e: any) => ok(e.detail), { once: true }));
+    a.ddimSteps = 99;
+    out.error = await within(error, 'error event for ddimSteps = 99');
+    a.ddimSteps = null;
+    // A model folder that is not there, set as a property.
+    const bad = document.createElement('face-policy');
+    const failed = new Promise<any>((ok) => bad.addEventListener('error', (e: any) => ok(e.detail), { once: true }));
+    document.body.append(bad);
+    bad.model = '/models/missing/';
+    out.modelError = await within(failed, 'error event for a missing model');
+    bad.remove();
+    return out;
+  });
+  expect(r.ddimAttr).toBe('3');
+  expect(r.playerSteps).toBe(3);
+  expect(r.afterAlias).toEqual([3, 3]);
+  expect(r.removed).toEqual([false, false, r.defaultSteps]); // back to the model's default
+  expect(r.attrs).toEqual(['20', '', 'auto', 'plain', '../../models/default/']);
+  expect(r.arkitOff).toBe(false);
+  expect(r.error).toEqual({ code: 'inference-failed', message: expect.stringContaining('not 99') });
+  expect(r.modelError.code).toBe('model-load-failed');
+  expect(r.modelError.message).toContain('/models/missing/manifest.json: HTTP 404');
+});
+
 test('startMic drives an embedded face live; stop ends it and keeps the sound for export', async () => {
   test.setTimeout(60_000);
   // A browser of its own: Chromium's fake capture device plays the espeak-ng sentence as the microphone.
@@ -305,6 +378,11 @@ test('the package exports resolve to the built library and its declarations', ()
     "const face = createFace(document.body, { model: '/m/', arkit: true, textures: 'plain', ddimSteps: 2 });",
     "face.addEventListener('end', (e) => console.log(e.detail.reason, e.detail.stalls.toFixed(0)));",
     "void face.playUrl('x.wav').then(() => face.exportGltf()).then((b: Blob) => b.size);",
+    // The element's reflected properties, its progress fraction and the error codes' union.
+    "import type { FacePolicyErrorCode } from 'facepolicy';",
+    'el.ddimSteps = 2; el.cameraYaw = 15; el.arkit = true; el.backend = "wasm";',
+    "el.addEventListener('progress', (e) => console.log(e.detail.fraction.toFixed(2), e.detail.loaded));",
+    "el.addEventListener('error', (e) => { const code: FacePolicyErrorCode = e.detail.code; console.log(code, e.detail.message); });",
   ].join('\n'));
   writeFileSync(resolve(dir, 'tsconfig.json'), JSON.stringify({
     compilerOptions: { strict: true, noEmit: true, target: 'ES2022', module: 'ESNext', moduleResolution: 'bundler', lib: ['ES2023', 'DOM'], types: [] },
