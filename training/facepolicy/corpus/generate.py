@@ -65,6 +65,13 @@ def to_corpus_audio(speech: Speech, rng: np.random.Generator) -> np.ndarray:
     if speech.sample_rate != SAMPLE_RATE:
         r = Fraction(SAMPLE_RATE, speech.sample_rate)
         audio = resample_poly(audio, r.numerator, r.denominator)
+    return to_speech_level(audio, rng)
+
+
+def to_speech_level(audio: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Active-sample RMS at TARGET_RMS_DB ± 3 dB (one draw from rng), peaks kept under 0.98; float32.
+    Real recordings are brought to the same level (realspeech/convert.py)."""
+    audio = np.asarray(audio, np.float64).copy()
     active = np.abs(audio) > 0.01 * np.max(np.abs(audio))
     rms = np.sqrt(np.mean(audio[active] ** 2)) if active.any() else 1.0
     audio *= 10 ** ((TARGET_RMS_DB + rng.uniform(-3, 3)) / 20) / max(rms, 1e-9)

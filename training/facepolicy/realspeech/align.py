@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
-from .convert import converted_dir, load_records, write_text_atomic
+from .convert import converted_dir, require_records, write_text_atomic
 from .sources import Source
 
 ALIGNERS = ("pocketsphinx", "project")
@@ -264,9 +264,7 @@ def align_sources(sources: list[Source], cache: Path, choice: str = "auto", lang
     results = {}
     skipped: dict[str, int] = {}
     for source in sources:
-        records = load_records(source, cache)
-        if records is None:
-            raise FileNotFoundError(f"source {source.name} is not converted yet; run `facepolicy realspeech convert`")
+        records = require_records(source, cache)
         by_aligner: dict[str, list[dict]] = {}
         for r in records:
             if languages is not None and r["language"] not in languages:

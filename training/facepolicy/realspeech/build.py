@@ -24,7 +24,7 @@ import soundfile as sf
 from ..corpus.generate import FORMAT, FPS, SAMPLE_RATE, VERSION, stable_int
 from ..files import replace_folder
 from .align import aligned_path, aligner_for, load_alignments, project_aligner_available
-from .convert import converted_dir, load_records
+from .convert import converted_dir, require_records
 from .sources import FESTVOX_RU_TO_IPA, SOURCES, Source, parse_festvox_lab
 
 DEFAULT_HELD_OUT = ("it", "bg")
@@ -156,9 +156,7 @@ def build(out: Path, sources: list[Source], cache: Path, aligner: str = "auto", 
     source_rows = {}
     alignment_of: dict[str, str] = {}
     for source in sources:
-        records = load_records(source, cache)
-        if records is None:
-            raise FileNotFoundError(f"source {source.name} is not converted yet; run `facepolicy realspeech convert`")
+        records = require_records(source, cache)
         cache_align: dict[str, dict | None] = {}
         for r in records:
             if languages is not None and r["language"] not in languages:

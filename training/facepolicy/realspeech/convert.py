@@ -20,7 +20,7 @@ import numpy as np
 import soundfile as sf
 from scipy.signal import resample_poly
 
-from ..corpus.generate import SAMPLE_RATE, TARGET_RMS_DB, stable_int
+from ..corpus.generate import SAMPLE_RATE, stable_int, to_speech_level
 from .fetch import require_tool
 from .sources import Item, Source, source_items
 
@@ -92,17 +92,8 @@ def trim_silence(audio: np.ndarray, sample_rate: int, margin_s: float = MARGIN_S
 
 
 def normalize_level(audio: np.ndarray, seed: int) -> np.ndarray:
-    """Speech level as the synthetic corpus has it: active-sample RMS at -24 dBFS ± 3 dB."""
-    rng = np.random.default_rng([seed, 3])
-    x = audio.astype(np.float64)
-    peak = np.max(np.abs(x))
-    active = np.abs(x) > 0.01 * peak
-    rms = np.sqrt(np.mean(x[active] ** 2)) if active.any() else 1.0
-    x *= 10 ** ((TARGET_RMS_DB + rng.uniform(-3, 3)) / 20) / max(rms, 1e-9)
-    peak = np.max(np.abs(x))
-    if peak > 0.98:
-        x *= 0.98 / peak
-    return x.astype(np.float32)
+    """Speech level as the synthetic corpus has it, drawn reproducibly from the utterance's seed."""
+    return to_speech_level(audio, np.random.default_rng([seed, 3]))
 
 
 def write_wav_atomic(path: Path, audio: np.ndarray, sample_rate: int = SAMPLE_RATE) -> None:
@@ -159,6 +150,14 @@ def load_records(source: Source, cache: Path) -> list[dict] | None:
     if not path.is_file():
         return None
     return json.loads(path.read_text(encoding="utf-8"))["records"]
+
+
+def require_records(source: Source, cache: Path) -> list[dict]:
+    """The converted records, for the steps that come after conversion."""
+    records = load_records(source, cache)
+    if records is None:
+        raise FileNotFoundError(f"source {source.name} is not converted yet; run `facepolicy realspeech convert`")
+    return records
 
 
 def convert_source(source: Source, root: Path, cache: Path, workers: int = 1, log=print) -> list[dict]:
