@@ -65,6 +65,19 @@ def test_existing_run_needs_resume_and_matching_config(dataset, tmp_path):
         T.train(dataset, make_args(tmp_path, out, steps=5, resume=True, config={"gru_hidden": 24}))
 
 
+def test_init_starts_a_new_schedule_from_a_finished_runs_weights(dataset, tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert T.train(dataset, make_args(tmp_path, first, steps=30)) == 0
+    assert T.train(dataset, make_args(tmp_path, second, steps=10, init=str(first / "last.pt"))) == 0
+    state = read_checkpoint(second / "last.pt")
+    assert state["step"] == 10 and state["total_steps"] == 10
+    # It starts where the first run ended, not from fresh weights.
+    assert rows(second, "val")[0]["total"] < 0.9 * rows(first, "val")[0]["total"]
+    with pytest.raises(CheckpointError, match=r"gru_hidden: 16 != 24"):
+        T.train(dataset, make_args(tmp_path, tmp_path / "third", steps=5, init=str(first / "last.pt"),
+                                   config={"gru_hidden": 24}))
+
+
 class PoisonedDataset:
     """Returns NaN vertices once it has served `after` training sequences."""
 

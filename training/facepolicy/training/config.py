@@ -16,6 +16,9 @@ class TrainConfig:
     # ModelConfig overrides of this run (the CLI reads them from the JSON file --config).
     model: dict = field(default_factory=dict)
     resume: bool = field(default=False, metadata={"help": "continue from <out>/last.pt"})
+    init: str = field(default="", metadata={
+        "help": "start from this checkpoint's weights (model and EMA, same model config) with a new optimiser "
+                "and schedule: a longer run that builds on a finished one"})
     steps: int = field(default=20000, metadata={"help": "planned optimiser steps (the lr schedule spans them)"})
     minutes: float | None = field(default=None, metadata={
         "help": "training-time budget: the lr schedule runs on elapsed training time instead of steps, so a slower "

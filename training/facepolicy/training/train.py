@@ -152,6 +152,12 @@ def train(ds, tc: TrainConfig) -> int:
         print(f"resumed {last} at step {step}/{total_steps}")
     elif last.exists():
         raise CheckpointError(f"{last} exists: pass --resume to continue that run, or choose another --out")
+    elif tc.init:
+        state = read_checkpoint(tc.init)
+        check_config(tc.init, ModelConfig.from_dict(state["config"]), cfg)
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        print(f"weights from {tc.init} (its step {state['step']}); new optimiser and schedule")
     # find_unused_parameters: the viseme head sits idle on datasets without viseme labels.
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True) if ddp else model
 
