@@ -1,18 +1,43 @@
 import { FacePolicyError } from '../core/errors';
 import { GRAPH_NAMES, templateSha256, validateManifest, type GraphName, type Manifest } from '../core/manifest';
+import { cacheKey, ModelCache } from './model-cache';
 import { checkModelFolder, resolveModelFile } from './model-paths';
+import { verifySha256 } from './sha256';
+
+export { sha256Hex, verifySha256 } from './sha256';
+
+/** Where a load's model files came from: Cache Storage, or the network (and why). */
+export interface CacheReport {
+  /** Cache Storage was used; when false, `reason` says why not (every file came from the network). */
+  available: boolean;
+  reason?: string;
+  /** Files (manifest paths) taken from Cache Storage after their sha256 matched, and their bytes. */
+  fromCache: string[];
+  bytesFromCache: number;
+  /** Files downloaded, and their bytes. */
+  fromNetwork: string[];
+  bytesFromNetwork: number;
+  /** Cached copies refused because their sha256 was not the manifest's (fetched again). */
+  rejected: string[];
+}
 
 export interface LoadedModel {
   baseUrl: string;
   manifest: Manifest;
   graphs: Record<GraphName, ArrayBuffer>;
   template: ArrayBuffer;
+  /** Where the files came from (absent for a model built by other means than loadModel). */
+  cache?: CacheReport;
 }
 
 export interface LoadProgress {
   loaded: number;
   total: number;
   file: string;
+  /** Of `loaded`, the bytes taken from Cache Storage (hash-checked), not downloaded. */
+  fromCache?: number;
+  /** Whether Cache Storage is in use for this load, and if not, why (the files then come from the network). */
+  cache?: { available: boolean; reason?: string };
 }
 
 /** Download limits of a model folder's files (every one can be lowered for tests). */
@@ -39,13 +64,21 @@ export interface LoadOptions {
   /** Load a model folder from another origin than the page's (default false: same origin only). */
   allowCrossOrigin?: boolean;
   limits?: Partial<DownloadLimits>;
+  /**
+   * Where graphs and template are kept between visits: a ModelCache, or false for none. Default:
+   * the page's Cache Storage (none where it is missing, e.g. in Node).
+   */
+  cache?: ModelCache | false;
 }
 
 /**
- * Fetches a model folder: the manifest, then every graph and the template, each checked against
- * the manifest's sha256 before anything uses it. Every download is capped in size (before it is
- * buffered), watched for stalls and timed out, and retried when the network failed it; the
- * first file that fails stops the others. The hash is SubtleCrypto's over the capped buffer.
+ * Fetches a model folder: the manifest (always from the server), then every graph and the
+ * template, from Cache Storage when a copy with the manifest's sha256 is there, else from the
+ * network; every file is checked against the manifest's sha256 before anything uses it, a
+ * cached one too. Every download is capped in size (before it is buffered), watched for stalls
+ * and timed out, and retried when the network failed it; the first file that fails stops the
+ * others. The hash is SubtleCrypto's over the capped buffer. Downloads are stored in the cache
+ * in the background, and the folder's entries from older exports are deleted.
  */
 export async function loadModel(
   baseUrl: string,
@@ -57,7 +90,9 @@ export async function loadModel(
   const base = baseUrl.endsWith('/') ? baseUrl : `${baseUrl}/`;
   checkModelFolder(base, globalThis.location?.href, opts.allowCrossOrigin ?? false);
   const manifestUrl = `${base}manifest.json`;
-  const text = new TextDecoder().decode(await fetchBinary(manifestUrl, fetchFn, () => {}, { ...limits, maxBytes: limits.maxFileBytes, exactLength: false }));
+  // Opened while the manifest downloads; the manifest itself is revalidated with the server every time.
+  const opening = opts.cache === false ? Promise.resolve(ModelCache.off('caching is turned off')) : opts.cache ? Promise.resolve(opts.cache) : ModelCache.open();
+  const text = new TextDecoder().decode(await fetchBinary(manifestUrl, fetchFn, () => {}, { ...limits, maxBytes: limits.maxFileBytes, exactLength: false, requestCache: 'no-cache' }));
   let raw: unknown;
   try {
     raw = JSON.parse(text);
@@ -71,32 +106,55 @@ export async function loadModel(
   const caps = [...GRAPH_NAMES.map(() => limits.maxGraphBytes), limits.maxFileBytes];
   // Resolved (and refused) before any file is fetched.
   const urls = files.map((file, i) => resolveModelFile(base, fields[i], file, manifestUrl));
-  // Sizes are known only from Content-Length; until every response has arrived, the bar grows.
+  const cache = await opening;
+  const status = { available: cache.available, reason: cache.unavailable };
+  const report: CacheReport = { ...status, fromCache: [], bytesFromCache: 0, fromNetwork: [], bytesFromNetwork: 0, rejected: [] };
+  // Sizes are known only from Content-Length (or the cached copy); until every file has started, the bar grows.
   const sizes = new Map<string, number>();
   const loaded = new Map<string, number>();
-  const report = (file: string) => {
+  const progress = (file: string) => {
     let l = 0, t = 0;
     for (const f of files) { l += loaded.get(f) ?? 0; t += sizes.get(f) ?? 0; }
-    onProgress({ loaded: l, total: Math.max(t, l), file });
+    onProgress({ loaded: l, total: Math.max(t, l), file, fromCache: report.bytesFromCache, cache: status });
   };
   const all = new AbortController();
   const buffers = await Promise.all(files.map(async (file, i) => {
     const url = urls[i];
     try {
+      const cached = await cache.get(url, hashes[i]);
+      if (cached.kind === 'hit') {
+        const n = cached.bytes.byteLength;
+        if (n > caps[i]) throw new FacePolicyError('file-too-large', `The cached copy of ${url} is ${mb(n)}, more than the ${mb(caps[i])} a model file may have here.`);
+        sizes.set(file, n);
+        loaded.set(file, n);
+        report.fromCache.push(file);
+        report.bytesFromCache += n;
+        progress(file);
+        return cached.bytes;
+      }
+      if (cached.kind === 'rejected') report.rejected.push(file);
       const data = await fetchBinary(url, fetchFn, (got, size) => {
         if (size) sizes.set(file, size);
         loaded.set(file, got);
-        report(file);
-      }, { ...limits, maxBytes: caps[i], signal: all.signal });
+        progress(file);
+      }, {
+        ...limits, maxBytes: caps[i], signal: all.signal,
+        // A refused copy may also sit in the HTTP cache: ask the server.
+        requestCache: cached.kind === 'miss' ? undefined : 'no-cache',
+      });
       await verifySha256(data, hashes[i], url);
+      report.fromNetwork.push(file);
+      report.bytesFromNetwork += data.byteLength;
+      cache.put(url, hashes[i], data);
       return data;
     } catch (e) {
       all.abort(); // one file failed: the model cannot load, stop the other downloads
       throw e;
     }
   }));
+  cache.evict(base, new Set(urls.map((u, i) => cacheKey(u, hashes[i]))));
   const graphs = Object.fromEntries(GRAPH_NAMES.map((g, i) => [g, buffers[i]])) as Record<GraphName, ArrayBuffer>;
-  return { baseUrl: base, manifest, graphs, template: buffers[buffers.length - 1] };
+  return { baseUrl: base, manifest, graphs, template: buffers[buffers.length - 1], cache: report };
 }
 
 const mb = (n: number) => `${(n / 1e6).toFixed(1)} MB`;
@@ -115,6 +173,8 @@ export interface FetchOptions extends Partial<DownloadLimits> {
    * manifest is checked by parsing it instead (a rewritten one may keep a stale length).
    */
   exactLength?: boolean;
+  /** The request's HTTP cache mode (the manifest: 'no-cache', always revalidated with the server). */
+  requestCache?: RequestCache;
 }
 
 /**
@@ -145,7 +205,7 @@ export async function fetchBinary(
   }
 }
 
-async function fetchOnce(url: string, fetchFn: typeof fetch, onChunk: (loaded: number, total: number) => void, o: DownloadLimits & { maxBytes: number; signal?: AbortSignal; exactLength?: boolean }): Promise<ArrayBuffer> {
+async function fetchOnce(url: string, fetchFn: typeof fetch, onChunk: (loaded: number, total: number) => void, o: DownloadLimits & { maxBytes: number; signal?: AbortSignal; exactLength?: boolean; requestCache?: RequestCache }): Promise<ArrayBuffer> {
   const abort = new AbortController();
   let why: FacePolicyError | undefined;
   const stop = (err: FacePolicyError) => { why ??= err; abort.abort(); };
@@ -167,7 +227,7 @@ async function fetchOnce(url: string, fetchFn: typeof fetch, onChunk: (loaded: n
   try {
     let res: Response;
     try {
-      res = await Promise.race([fetchFn(url, { signal: abort.signal }), aborted]);
+      res = await Promise.race([fetchFn(url, o.requestCache ? { signal: abort.signal, cache: o.requestCache } : { signal: abort.signal }), aborted]);
     } catch (e) {
       if (why) throw why;
       throw new Retryable('model-load-failed', `Could not fetch ${url}: ${(e as Error).message}. Is the server running?`);
@@ -224,19 +284,5 @@ async function fetchOnce(url: string, fetchFn: typeof fetch, onChunk: (loaded: n
     clearTimeout(stall);
     clearTimeout(timeout);
     o.signal?.removeEventListener('abort', onOuter);
-  }
-}
-
-export async function sha256Hex(data: ArrayBuffer): Promise<string> {
-  const digest = await crypto.subtle.digest('SHA-256', data);
-  return Array.from(new Uint8Array(digest), (b) => b.toString(16).padStart(2, '0')).join('');
-}
-
-export async function verifySha256(data: ArrayBuffer, expected: string, url: string): Promise<void> {
-  const actual = await sha256Hex(data);
-  if (actual !== expected) {
-    throw new FacePolicyError('hash-mismatch',
-      `${url} failed its integrity check: sha256 ${actual.slice(0, 16)}… but the manifest expects ${expected.slice(0, 16)}…. ` +
-      'The file is corrupt or from another export; re-export or re-download the model folder.');
   }
 }
