@@ -1,27 +1,7 @@
 """Actions: scaled frame-to-frame vertex displacements (paper eq. 3-5) and their exact inverse
-(eq. 7-8).
-
-For one frame n the raw displacement is
-
-    D^n = x^{n+1} - x^n + leak * (x^n - x_template)
-
-(the paper's operator when leak = 0; with leak > 0 the accumulation below pulls every error back
-towards the template, so a long closed-loop run cannot drift), and the action is
-
-    a^n = eps * exp(-beta * r^2) * D^n,        r = ||D^n||_F  (over all V x 3 values of the frame).
-
-The scale depends on the unknown r, so the inverse is not "divide by eps": ||a^n|| / eps = s is
-g(r) = r * exp(-beta r^2), which increases on [0, 1/sqrt(2 beta)) and is concave there. We solve
-g(r) = s by Newton's method started at r0 = s (g(r) <= r, so the root lies at or right of r0 and
-the concave iterates climb monotonically to it without overshooting), then D = a / (eps e^{-beta r^2}).
-Actions with s above g's maximum e^{-1/2}/sqrt(2 beta) have no preimage: strict mode raises,
-runtime mode clamps r to the maximum.
-
-Accumulation (eq. 7 with the leak): x^{n+1} = x_template + (1 - leak) (x^n - x_template) + G(a^n).
-
-The numpy functions are the reference the browser copies; the torch functions are the same maths,
-differentiable, for the training losses.
-"""
+(eq. 7-8), with the anchoring leak; docs/model-contract.md §4 gives the maths and why Newton's
+method started at r0 = s converges without overshooting. The numpy functions are the reference
+the browser copies; the torch functions are the same maths, differentiable, for the losses."""
 from __future__ import annotations
 
 import math

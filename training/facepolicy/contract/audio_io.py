@@ -51,10 +51,6 @@ def resample(audio: np.ndarray, rate_in: int, rate_out: int) -> np.ndarray:
     return resample_poly(audio, r.numerator, r.denominator).astype(np.float32)
 
 
-def to_mono(audio: np.ndarray) -> np.ndarray:
-    return audio.mean(axis=1) if audio.ndim == 2 else audio
-
-
 def check_header(name: str, rate, channels: int, frames: int) -> None:
     """What a file's header claims, before anything is decoded: rate, channels, length."""
     if not (isinstance(rate, (int, np.integer)) and MIN_RATE <= rate <= MAX_RATE):

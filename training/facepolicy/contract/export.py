@@ -1,14 +1,6 @@
-"""`facepolicy export`: a checkpoint -> an ONNX model folder (the contract with the browser).
-
-    models/<name>/manifest.json          everything the runtime needs, sha256 of every file
-    models/<name>/audio_encoder.onnx     audio (B, W) -> audio_features (B, H, A)
-    models/<name>/perception.onnx        states (B, N_obs, V, 3), audio_features -> observation (B, H, O)
-    models/<name>/denoiser.onnx          noisy_actions (B, H, 3V), timestep (B,), observation -> noise (B, H, 3V)
-    models/<name>/template.glb, regions.json, NOTICE   the head the vertices belong to
-    models/<name>/golden/                inputs, fixed noise and expected outputs (index.json + float32 .bin)
-
-The folder is written under a temporary name and renamed into place, so a failed export never
-leaves a half-written model behind."""
+"""`facepolicy export`: a checkpoint -> an ONNX model folder (the contract with the browser; its
+files are listed in docs/model-contract.md §1). The folder is written under a temporary name and
+swapped into place, so a failed export never leaves a half-written model behind."""
 from __future__ import annotations
 
 import argparse
@@ -18,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import TRAINING_INFO
+from ..files import TRAINING_INFO, replace_folder
 from .golden import GOLDEN_STREAM_SECONDS, write_golden
 from .graphs import OPSET, export_graphs, graph_specs
 from .manifest import build_manifest
@@ -70,10 +62,8 @@ def run(args) -> int:
         info_file = info_file or Path(args.checkpoint).with_name(TRAINING_INFO)
     else:
         raise SystemExit("export: give a checkpoint, or --init for an untrained model")
-    if args.ddim_steps is not None:
-        model.cfg = replace(model.cfg, ddim_steps=args.ddim_steps)
-    if args.initial_noise_scale is not None:
-        model.cfg = replace(model.cfg, initial_noise_scale=args.initial_noise_scale)
+    sampling = {k: getattr(args, k) for k in ("ddim_steps", "initial_noise_scale") if getattr(args, k) is not None}
+    model.cfg = replace(model.cfg, **sampling)
     golden_audio = None
     if args.golden_audio:
         from .audio_io import read_audio
@@ -102,9 +92,11 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
-        for name in ("template.glb", "regions.json", "NOTICE"):
-            if (Path(template.path) / name).is_file():
-                shutil.copyfile(Path(template.path) / name, tmp / name)
+        # The head, and the hand-written docs that live beside an existing export (TRAINING.md, config.json).
+        for src in [Path(template.path) / n for n in ("template.glb", "regions.json", "NOTICE")] + \
+                [out / n for n in ("TRAINING.md", "config.json", "README.md")]:
+            if src.is_file():
+                shutil.copyfile(src, tmp / src.name)
         if model.cfg.audio_encoder == "whisper":  # its weights come with their own licence notice
             from ..model.whisper import NOTICE
 
@@ -113,10 +105,6 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
             if NOTICE.strip() not in (notice.read_text() if notice.is_file() else ""):
                 with open(notice, "a") as f:
                     f.write(NOTICE)
-        # Keep hand-written docs that live beside an existing export (TRAINING.md, config.json).
-        for keep in ("TRAINING.md", "config.json", "README.md"):
-            if (out / keep).is_file():
-                shutil.copyfile(out / keep, tmp / keep)
         # Rounded once here, so the ONNX files, the golden vectors (PyTorch outputs) and the
         # streaming run all describe the same float16-representable weights.
         int8_audio = model.cfg.audio_encoder == "whisper" and model.cfg.whisper_int8
@@ -126,15 +114,7 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         golden = write_golden(model, tmp, seed, golden_audio)
         manifest = build_manifest(model.cfg, graph_specs(model.cfg), template, tmp, trained, golden, training, OPSET)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
-        if out.exists():
-            old = out.with_name(out.name + ".old-export")
-            if old.exists():
-                shutil.rmtree(old)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
+        replace_folder(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -54,8 +54,7 @@ class GoldenWriter:
 
 
 def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> dict:
-    """Per-graph single calls (PyTorch outputs) and a multi-step streaming run through the
-    exported ONNX graphs with every noise tensor stored."""
+    """Writes <folder>/golden/ (module docstring); returns the manifest's `golden` block."""
     cfg = model.cfg
     rng = np.random.default_rng(seed)
     g = GoldenWriter(folder / "golden")
@@ -86,8 +85,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     steps = [{"c": s["c"], "audio_window_start": int(audio_window_start(cfg, s["c"])),
               **{k: g.add(f"stream/step{i}/{k}", s[k]) for k in STEP_TENSORS}} for i, s in enumerate(result.steps)]
     stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
-              "ddim_steps": cfg.ddim_steps, "noise_scale": cfg.initial_noise_scale, "steps": steps, "frames": g.add("stream/frames", result.frames),
-              "clamped_actions": result.clamped_actions}
-    g.finish({"cases": cases, "stream": stream,
-              "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
+              "ddim_steps": cfg.ddim_steps, "noise_scale": cfg.initial_noise_scale, "steps": steps,
+              "frames": g.add("stream/frames", result.frames), "clamped_actions": result.clamped_actions}
+    g.finish({"cases": cases, "stream": stream, "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
     return {"file": "golden/index.json"}

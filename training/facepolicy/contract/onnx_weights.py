@@ -1,13 +1,7 @@
-"""Store large weights compactly in the ONNX files, compute in float32.
-
-The shipped model has to fit the browser's download budget. Most of its bytes are the
-8082-channel projections at the ends of the denoiser, and, with Whisper, the encoder's 7.6 M
-weights. The PyTorch model is rounded first (model/rounding.py), so storing them smaller is
-lossless: `store_initializers_as_half` keeps float16-exact initializers as float16 with a Cast
-back to float32 in front of their consumers; `store_initializers_as_int8` keeps per-channel
-int8-grid initializers as int8 with a Cast and a Mul by the scales. onnxruntime folds these
-constants when it loads the session, so inference runs on the same float32 values PyTorch used.
-"""
+"""Large weights stored compactly in the ONNX files, computed in float32 (docs/model-contract.md §1).
+The PyTorch model is rounded first (model/rounding.py), so this is lossless: float16-exact
+initializers become float16 plus a Cast, int8-grid ones int8 plus a Cast and a Mul by the scales;
+onnxruntime folds these constants at load time, so inference runs on PyTorch's float32 values."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,10 +12,9 @@ from ..model.rounding import LEVELS, MIN_ELEMENTS
 
 
 def rewrite_initializers(path: str | Path, convert) -> int:
-    """Rewrite the ONNX file at `path`, offering every initializer to `convert(init)`, which returns
-    None to keep it or (new initializers, nodes) where the nodes compute a tensor of the old
-    initializer's name from the new ones. Checked, then saved through a temporary file. Returns
-    how many initializers were replaced."""
+    """Rewrite the ONNX file at `path`, offering every initializer to `convert(init)`: None keeps it,
+    (new initializers, nodes) replaces it by nodes that compute its name from the new ones.
+    Returns how many were replaced."""
     import onnx
 
     path = Path(path)
@@ -50,9 +43,8 @@ def rewrite_initializers(path: str | Path, convert) -> int:
 
 
 def store_initializers_as_half(path: str | Path, min_elements: int = MIN_ELEMENTS) -> int:
-    """Rewrite the ONNX file at `path` so that float32 initializers with at least `min_elements`
-    values are stored as float16, provided float16 holds them exactly; any other initializer is
-    left as it is, so the graph computes the same numbers. Returns how many were converted."""
+    """Store the float32 initializers of at least `min_elements` values that float16 holds exactly
+    as float16 (the graph computes the same numbers). Returns how many were converted."""
     import onnx
     from onnx import helper, numpy_helper
 
@@ -91,10 +83,9 @@ def int8_grid(values: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray] | 
 
 
 def store_initializers_as_int8(path: str | Path, min_elements: int = MIN_ELEMENTS) -> int:
-    """Rewrite the ONNX file at `path` so that float32 initializers of at least `min_elements`
-    values that lie on a per-channel int8 grid (of their first or last axis: the exporter may have
-    transposed a Linear's weight) are stored as int8 and dequantised in the graph. Any other
-    initializer is left as it is. Returns how many were converted."""
+    """Store the float32 initializers of at least `min_elements` values that lie on a per-channel
+    int8 grid (of their first or last axis: the exporter may have transposed a Linear's weight) as
+    int8, dequantised in the graph. Returns how many were converted."""
     import onnx
     from onnx import helper, numpy_helper
 

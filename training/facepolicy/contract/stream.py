@@ -10,7 +10,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import actions as A
-from .ddim import ddim_step
+from .ddim import ddim_sample
 from .manifest import Contract
 from .windows import audio_window, executed_rows, frames_for_samples, policy_steps
 
@@ -64,12 +64,9 @@ class PolicyStream:
 
     def sample(self, obs: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """DDIM from the scaled noise to clean actions (H, C), on the contract's schedule."""
-        c, ts = self.contract, self.timesteps
-        x = noise * np.float32(self.initial_noise_scale)
-        for i, t in enumerate(ts):
-            a_prev = c.alphas_cumprod[ts[i + 1]] if i + 1 < len(ts) else c.final_alphas_cumprod
-            x = ddim_step(x, self.rt.predict_noise(x, t, obs), c.alphas_cumprod[t], a_prev)
-        return x
+        c = self.contract
+        return ddim_sample(lambda x, t: self.rt.predict_noise(x, t, obs), noise * np.float32(self.initial_noise_scale),
+                           self.timesteps, c.alphas_cumprod, c.final_alphas_cumprod)
 
     def step(self, audio: np.ndarray) -> np.ndarray:
         """One policy step on the full audio buffer known so far (zeros beyond it): N_act frames."""

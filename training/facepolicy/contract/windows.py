@@ -1,21 +1,11 @@
-"""The one indexing convention of a policy step, used by training, evaluation, the reference
-streaming loop, export and (through the manifest) the browser.
-
-Frame n is the face at time n / fps; x^0 is the neutral template, and so is every x^n with n < 0.
-Action a^n moves x^n to x^{n+1} and belongs to the audio around time (n + 1/2) / fps.
-
-A policy step at current frame c (c = 0, N_act, 2 N_act, ...) knows x^{c-N_obs+1} .. x^c:
-  - horizon frames  n_h = c - (N_obs - 1) + h,  h = 0 .. H-1   (actions a^{n_0} .. a^{n_{H-1}})
-  - it observes     the states x^{n_0} .. x^{c}   (h = 0 .. N_obs-1)
-  - it executes     h = N_obs-1 .. N_obs-1+N_act-1, i.e. a^c .. a^{c+N_act-1}, emitting
-                    x^{c+1} .. x^{c+N_act}
-  - audio           samples [s0, s0 + W) with s0 = round(n_0 * sr / fps) - audio_left and
-                    W = audio_window; samples outside the input are zeros
-Horizon frame h's audio feature is centred at window sample audio_left + (h + 1/2) * sr / fps.
+"""The one indexing convention of a policy step (docs/model-contract.md §6), used by training,
+evaluation, the reference streaming loop, export and (through the manifest) the browser.
+Frame n is the face at time n / fps; x^0 and every x^n with n < 0 is the template. The step at
+current frame c observes x^{c-N_obs+1} .. x^c, its horizon row h is action a^{c-(N_obs-1)+h}, and it
+executes rows N_obs-1 .. N_obs-2+N_act, emitting x^{c+1} .. x^{c+N_act}.
 
 Every function takes `w`: anything with the window fields (fps, sample_rate, horizon, n_obs,
-n_act, audio_left, audio_window): a contract.manifest.Contract or a model.config.ModelConfig.
-"""
+n_act, audio_left, audio_window): a contract.manifest.Contract or a model.config.ModelConfig."""
 from __future__ import annotations
 
 import math
