@@ -14,7 +14,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("facepolicy.evaluate.evaluate", "evaluate a checkpoint or exported model on a test split"),
     "export": ("facepolicy.contract.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
     "animate": ("facepolicy.contract.animate", "animate an audio file with an exported model"),
-    "realvoice": ("facepolicy.evaluate.real_voice", "check lip sync on real recorded voices: closures, opening, rest in silence and noise"),
+    "realvoice": ("facepolicy.evaluate.real_voice", "check lip sync on real recorded voices (words, or a corpus's held-out speakers per language): closures, opening, rest"),
     "realspeech": ("facepolicy.realspeech.cli", "fetch and convert real recorded speech (Debian packages), align it, build a corpus of it"),
     "report": ("facepolicy.report.cli", "train and evaluate the quality report's variants; write reports/quality.md"),
     "aligner": ("facepolicy.aligner.cli", "train and check the phone aligner for any language (synthetic corpus, then real speech)"),

@@ -33,6 +33,9 @@ Call it from Python to compare models or checkpoints:
     b = real_voice_check("runs/x/last.pt", baselines=False)   # checkpoint: PyTorch, EMA weights
     a["results"]["model"]["silence"]["caught_pct"], b["results"]["model"]["laptop mic"]["rest_offset_p50_mm"]
 
+With --corpus (`facepolicy realvoice --model M --corpus data/corpus-real`) it checks continuous
+speech instead: held-out speakers' utterances per language, in continuous.py.
+
 Two models checked with the same seed hear exactly the same audio and (for the same horizon and
 head) the same diffusion noise, so their numbers compare directly. The full check is 72 words x
 6 conditions; on one core the ONNX model alone takes a few minutes, a checkpoint (PyTorch) about
@@ -324,6 +327,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--json", default=None, help="write all numbers to this JSON file")
     p.add_argument("--figure", default=None, help="write a PNG of the lip-gap tracks of a few words")
+    from .continuous_cli import add_arguments as add_continuous_arguments
+
+    add_continuous_arguments(p)
 
 
 def run(args) -> int:
@@ -339,6 +345,10 @@ def run(args) -> int:
         raise SystemExit(f"realvoice: {args.checkpoint}: no such checkpoint file")
     if args.model and not Path(args.model).is_dir():
         raise SystemExit(f"realvoice: {args.model}: no such model folder")
+    if args.corpus:
+        from .continuous_cli import run as run_continuous
+
+        return run_continuous(args)
     try:
         result = real_voice_check(args.model or args.checkpoint, words=args.words, template=args.template,
                                   ddim_steps=args.ddim_steps, seed=args.seed, limit=args.limit, threads=args.threads,
