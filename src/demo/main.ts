@@ -50,10 +50,21 @@ const setExportButtons = (enabled: boolean, video = enabled) => {
   ui.recordVideo.disabled = !video;
 };
 
+const mb = (n: number) => (n / 1e6).toFixed(1);
+/** Where the model files came from, in words (the load label, then the badge's tooltip). */
+function filesFrom(): string {
+  const { total, fromCache } = hook.modelBytes, c = hook.cache;
+  if (!c) return '';
+  if (!c.available) return `downloaded, not cached: ${c.reason}`;
+  const refused = c.rejected.length ? `; cached ${c.rejected.join(', ')} failed its hash check and was downloaded again` : '';
+  return fromCache >= total && total > 0 ? `from this browser's cache, hash-checked${refused}` : `${mb(fromCache)} MB from this browser's cache${refused}`;
+}
 player.addEventListener('progress', ({ detail: p }) => {
   ui.progress.max = Math.max(1, p.total);
   ui.progress.value = p.loaded;
-  ui.loadLabel.textContent = `Loading model "${modelName}": ${(p.loaded / 1e6).toFixed(1)} of ${(p.total / 1e6).toFixed(1)} MB`;
+  hook.modelBytes = { total: p.total, fromCache: p.fromCache ?? 0 };
+  hook.cache = p.cache ?? null;
+  ui.loadLabel.textContent = `Loading model "${modelName}": ${mb(p.loaded)} of ${mb(p.total)} MB${hook.cache ? ` (${filesFrom()})` : ''}`;
 });
 player.addEventListener('error', ({ detail: e }) => { if (!recordingStopped) showError(e.code, e.message); });
 player.addEventListener('backend', ({ detail: info }) => {
@@ -62,7 +73,7 @@ player.addEventListener('backend', ({ detail: info }) => {
   ui.badge.textContent = info.backend === 'webgpu'
     ? 'WebGPU'
     : `WASM · ${info.threads} thread${info.threads === 1 ? '' : 's'}${crossOriginIsolated ? '' : ' (not isolated)'}`;
-  ui.badge.title = [info.adapter, info.fallbackReason && `WebGPU not used: ${info.fallbackReason}`].filter(Boolean).join('\n') || 'Inference backend';
+  ui.badge.title = [info.adapter, info.fallbackReason && `WebGPU not used: ${info.fallbackReason}`, hook.cache && `Model files: ${filesFrom()}`].filter(Boolean).join('\n') || 'Inference backend';
   if (hook.ready) showMessage('info', `WebGPU stopped working (${info.fallbackReason}); continuing on WASM.`, 'webgpu-lost');
 });
 player.addEventListener('ready', ({ detail }) => {
@@ -78,7 +89,6 @@ player.addEventListener('ready', ({ detail }) => {
   Object.assign(ui.steps, { min: String(steps[0]), max: String(steps[steps.length - 1]), value: String(player.ddimSteps) });
   ui.stepsValue.textContent = ui.steps.value;
   ui.overlay.hidden = true;
-  ui.mic.disabled = false;
   const pose = params.get('pose');
   if (pose) showPose(pose);
   Object.assign(hook, { ready: true, vertexCount: detail.vertexCount, fps: detail.fps, loadMs: player.loadMs ?? null });
@@ -160,7 +170,8 @@ async function begin(start: () => Promise<void>): Promise<boolean> {
 }
 
 async function playFile(file: File): Promise<void> {
-  ui.source.textContent = `${file.name} (decoding…)`;
+  // The player waits for the model: a file dropped while it loads plays once it is ready.
+  ui.source.textContent = hook.ready ? `${file.name} (decoding…)` : `${file.name} · plays once the model has loaded`;
   const mine = request + 1;
   if (!(await begin(() => player.playFile(file)))) {
     if (mine === request) ui.source.textContent = file.name;
@@ -175,6 +186,7 @@ async function playFile(file: File): Promise<void> {
 async function toggleMic(): Promise<void> {
   if (player.playing === 'mic') return player.stop();
   ui.mic.disabled = true;
+  if (!hook.ready) ui.source.textContent = 'Microphone · starts once the model has loaded';
   if (await begin(() => player.startMic())) {
     hook.state = 'mic';
     ui.mic.textContent = 'Stop microphone';
@@ -277,5 +289,6 @@ ui.loadLabel.textContent = `Loading model "${modelName}"…`;
 ).catch(() => {
   ui.loadLabel.textContent = 'The model could not be loaded.';
   ui.progress.hidden = true;
+  ui.mic.disabled = true;
   ui.badge.textContent = 'no model';
 });

@@ -1,4 +1,5 @@
 import type { BackendInfo, SelfTestResult } from '../core/protocol';
+import { cacheWritesSettled } from '../player/model-cache';
 
 /**
  * window.__facepolicy: a small, stable view of the app's state for end-to-end tests and for
@@ -11,6 +12,10 @@ export class TestHook {
   vertexCount = 0;
   /** Where the load time went (ms): download + sha256, template parse, sessions + warm-up. */
   loadMs: { fetchAndVerify: number; template: number; backend: number } | null = null;
+  /** The last load's model files: bytes in all, and of those taken from Cache Storage (hash-checked). */
+  modelBytes = { total: 0, fromCache: 0 };
+  /** Whether the last load could use Cache Storage (if not, why), and the cached copies it refused. */
+  cache: { available: boolean; reason?: string; rejected: string[] } | null = null;
   fps = 0;
   state: 'idle' | 'buffering' | 'playing' | 'ended' | 'stopped' | 'mic' | 'recording' = 'idle';
   framesReceived = 0;
@@ -39,6 +44,8 @@ export class TestHook {
   loseGpuDevice: () => void = () => {};
   /** Makes the inference worker fail (tests of its restart): an uncaught error, close(), a hang. */
   crashWorker: (how: 'throw' | 'close' | 'hang') => void = () => {};
+  /** Resolves once the model files downloaded by this page are stored in Cache Storage (the failed writes). */
+  cacheWrites: () => Promise<string[]> = () => cacheWritesSettled();
 
   reset(): void {
     this.framesReceived = 0;

@@ -37,7 +37,14 @@ export interface LoadProgress {
   /** Of `loaded`, the bytes taken from Cache Storage (hash-checked), not downloaded. */
   fromCache?: number;
   /** Whether Cache Storage is in use for this load, and if not, why (the files then come from the network). */
-  cache?: { available: boolean; reason?: string };
+  cache?: CacheStatus;
+}
+
+export interface CacheStatus {
+  available: boolean;
+  reason?: string;
+  /** Cached copies refused so far because their sha256 was not the manifest's (fetched again). */
+  rejected: string[];
 }
 
 /** Download limits of a model folder's files (every one can be lowered for tests). */
@@ -107,15 +114,17 @@ export async function loadModel(
   // Resolved (and refused) before any file is fetched.
   const urls = files.map((file, i) => resolveModelFile(base, fields[i], file, manifestUrl));
   const cache = await opening;
-  const status = { available: cache.available, reason: cache.unavailable };
-  const report: CacheReport = { ...status, fromCache: [], bytesFromCache: 0, fromNetwork: [], bytesFromNetwork: 0, rejected: [] };
+  const report: CacheReport = { available: cache.available, reason: cache.unavailable, fromCache: [], bytesFromCache: 0, fromNetwork: [], bytesFromNetwork: 0, rejected: [] };
   // Sizes are known only from Content-Length (or the cached copy); until every file has started, the bar grows.
   const sizes = new Map<string, number>();
   const loaded = new Map<string, number>();
   const progress = (file: string) => {
     let l = 0, t = 0;
     for (const f of files) { l += loaded.get(f) ?? 0; t += sizes.get(f) ?? 0; }
-    onProgress({ loaded: l, total: Math.max(t, l), file, fromCache: report.bytesFromCache, cache: status });
+    onProgress({
+      loaded: l, total: Math.max(t, l), file, fromCache: report.bytesFromCache,
+      cache: { available: report.available, ...(report.reason ? { reason: report.reason } : {}), rejected: [...report.rejected] },
+    });
   };
   const all = new AbortController();
   const buffers = await Promise.all(files.map(async (file, i) => {

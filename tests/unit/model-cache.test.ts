@@ -3,7 +3,7 @@ import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import type { Manifest } from '../../src/core/manifest';
 import { cacheKey, cacheWritesSettled, ModelCache, parseCacheKey, staleKeys } from '../../src/player/model-cache';
-import { loadModel, sha256Hex } from '../../src/player/model-loader';
+import { loadModel, sha256Hex, type CacheStatus } from '../../src/player/model-loader';
 import { MODEL_DIR, readBuffer } from './golden';
 
 // The decisions of the model cache (what is used, refused, fetched again, evicted), through
@@ -122,11 +122,11 @@ describe('model cache', () => {
     const caches = new MemoryCaches();
     caches.openError = new DOMException('The operation is insecure.', 'SecurityError');
     const seen: string[] = [];
-    const progress: { available: boolean; reason?: string }[] = [];
+    const progress: CacheStatus[] = [];
     const m = await loadModel(BASE, (p) => progress.push(p.cache!), diskFetch(seen), { cache: await ModelCache.open(caches as unknown as CacheStorage) });
     expect(seen).toHaveLength(5);
     expect(m.cache).toMatchObject({ available: false, reason: expect.stringMatching(/Cache Storage could not be opened \(SecurityError: The operation is insecure\.\)/) });
-    expect(progress.at(-1)).toEqual({ available: false, reason: m.cache!.reason });
+    expect(progress.at(-1)).toEqual({ available: false, reason: m.cache!.reason, rejected: [] });
   });
 
   it('says so where the page has no Cache Storage at all', async () => {
