@@ -77,21 +77,47 @@ export function accumulate(
   template: ArrayLike<number>,
   p: ActionParams,
 ): Float32Array {
-  const size = template.length;
-  const d = unscale(actions, size, p, new Float32Array(actions.length));
-  const keep = Math.fround(1 - p.leak);
   const out = new Float32Array(actions.length);
+  accumulateInto(Float32Array.from(start), Float32Array.from(actions), Float32Array.from(template), p, out);
+  return out;
+}
+
+/**
+ * accumulate() into `out` (N frames) without scratch arrays, for the runtime's every step: G is
+ * one factor per frame times the action, so the inverse folds into the accumulation loop
+ * (a / factor rounded to float32 is exactly what unscale() stores). Returns how many of the N
+ * frames' actions lay beyond the domain and were clamped (||a|| / eps > maxScaledNorm).
+ */
+export function accumulateInto(
+  start: Float32Array,
+  actions: Float32Array,
+  template: Float32Array,
+  p: ActionParams,
+  out: Float32Array,
+): number {
+  const size = template.length;
+  const frames = actions.length / size;
+  if (!Number.isInteger(frames) || out.length < actions.length || start.length < size) {
+    throw new RangeError(`accumulate: ${actions.length} action values are not whole frames of ${size}, or the state/output is too short`);
+  }
+  const keep = Math.fround(1 - p.leak);
+  const limit = maxScaledNorm(p.beta);
   const f = Math.fround;
-  let prev: ArrayLike<number> = start;
+  let clamped = 0;
+  let prev = start;
   let prevAt = 0;
-  for (let n = 0; n < actions.length / size; n++) {
+  for (let n = 0; n < frames; n++) {
     const o = n * size;
+    const scaled = norm(actions, o, size) / p.eps;
+    if (scaled > limit) clamped++;
+    const r = solveNorm(scaled, p.beta);
+    const factor = p.eps * Math.exp(-p.beta * r * r);
     for (let i = 0; i < size; i++) {
       const t = template[i];
-      out[o + i] = f(f(t + f(keep * f(prev[prevAt + i] - t))) + d[o + i]);
+      out[o + i] = f(f(t + f(keep * f(prev[prevAt + i] - t))) + f(actions[o + i] / factor));
     }
     prev = out;
     prevAt = o;
   }
-  return out;
+  return clamped;
 }

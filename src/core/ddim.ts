@@ -18,7 +18,8 @@ export function ddimTimesteps(trainTimesteps: number, steps: number): number[] {
 /**
  * One deterministic DDIM update t -> tPrev (tPrev = -1: to the clean sample, whose alpha-bar is
  * the manifest's final_alphas_cumprod), in float32 arithmetic
- * as the reference does it. Writes into `out` (may alias `sample`).
+ * as the reference does it. Writes into `out` (may alias `sample`); only indices [from, to) when
+ * given (the runtime's last update needs only the executed slice).
  */
 export function ddimStep(
   sample: Float32Array,
@@ -28,6 +29,8 @@ export function ddimStep(
   alphasCumprod: ArrayLike<number>,
   out: Float32Array = sample,
   finalAlphaCumprod = 1,
+  from = 0,
+  to = sample.length,
 ): Float32Array {
   const f = Math.fround;
   const aT = f(alphasCumprod[t]);
@@ -36,7 +39,7 @@ export function ddimStep(
   const sqrtAT = f(Math.sqrt(aT));
   const sqrtAPrev = f(Math.sqrt(aPrev));
   const sqrtOneMinusAPrev = f(Math.sqrt(f(1 - aPrev)));
-  for (let i = 0; i < sample.length; i++) {
+  for (let i = from; i < to; i++) {
     const e = epsHat[i];
     const x0 = f(f(sample[i] - f(sqrtOneMinusAT * e)) / sqrtAT);
     out[i] = f(f(sqrtAPrev * x0) + f(sqrtOneMinusAPrev * e));

@@ -1,6 +1,6 @@
 import type { Manifest } from './manifest';
 import { StreamWindows } from './windows';
-import { accumulate, maxScaledNorm, type ActionParams } from './actions';
+import { accumulateInto, type ActionParams } from './actions';
 import { ddimStep } from './ddim';
 
 /**
@@ -27,7 +27,12 @@ export interface StepRecord {
   frames: Float32Array;
 }
 
-export type NoiseSource = (stepIndex: number, length: number) => Float32Array;
+/**
+ * The starting noise of the step with index `stepIndex`: `length` standard normal values. A source
+ * may fill `out` (the caller's reused buffer, `length` long) and return it, or return an array of
+ * its own (the golden runs return their recorded noise), which the caller copies.
+ */
+export type NoiseSource = (stepIndex: number, length: number, out?: Float32Array) => Float32Array;
 
 /**
  * The streaming policy loop of training/facepolicy/contract/stream.py, step for step:
@@ -38,6 +43,10 @@ export type NoiseSource = (stepIndex: number, length: number) => Float32Array;
  *
  * It holds no model weights and no sessions, only the face's state: a backend switch mid-stream
  * (WebGPU lost) swaps `graphs` and carries on from the same history.
+ *
+ * A step allocates only the frames it returns (they are handed on, transferred to the page): the
+ * sample, the history and the noise live in buffers made once, so the JavaScript between graph
+ * calls makes no garbage for the collector to stop the worker for.
  */
 export class PolicyStream {
   readonly windows: StreamWindows;
@@ -51,9 +60,14 @@ export class PolicyStream {
   private readonly finalAlphaCumprod: number;
   private readonly timestepTable: Record<string, number[]>;
   private readonly action: ActionParams;
-  private readonly maxNorm: number;
-  /** x^{c-N_obs+1} .. x^c, flat. */
-  private history: Float32Array;
+  /** x^{c-N_obs+1} .. x^c, flat, updated in place. */
+  private readonly history: Float32Array;
+  /** The newest state x^c (a view into the history). */
+  readonly current: Float32Array;
+  /** The DDIM sample of the step: the noise, then each update in place. */
+  private readonly sample: Float32Array;
+  /** The sample already holds the next step's starting noise (drawn while the stream waited). */
+  private noiseReady = false;
   /** Current frame: the newest state in the history is x^c. */
   c = 0;
   stepIndex = 0;
@@ -81,82 +95,150 @@ export class PolicyStream {
     this.ddimSteps = manifest.scheduler.ddim_steps;
     this.initialNoiseScale = manifest.scheduler.initial_noise_scale ?? 1;
     this.action = manifest.actions;
-    this.maxNorm = maxScaledNorm(manifest.actions.beta);
     this.history = new Float32Array(this.nObs * this.frameSize);
     for (let k = 0; k < this.nObs; k++) this.history.set(template, k * this.frameSize);
-  }
-
-  /** The newest state x^c. */
-  get current(): Float32Array {
-    return this.history.subarray((this.nObs - 1) * this.frameSize);
+    this.current = this.history.subarray((this.nObs - 1) * this.frameSize);
+    this.sample = new Float32Array(this.horizon * this.frameSize);
   }
 
   /**
    * One policy step. `window` holds the step's audio (audioWindow samples, zeros outside the
-   * input). Returns N_act frames, flat.
+   * input). Returns N_act frames, flat, in a new array the caller may keep or transfer.
    */
   async step(window: Float32Array, record?: (r: StepRecord) => void): Promise<Float32Array> {
     const timesteps = this.timestepTable[String(this.ddimSteps)];
     if (!timesteps) throw new RangeError(`this model supports DDIM step counts ${Object.keys(this.timestepTable).join(', ')}, not ${this.ddimSteps}`);
     const features = await this.graphs.encodeAudio(window);
     const observation = await this.graphs.observe(this.history, features);
-    const noise = this.noise(this.stepIndex, this.horizon * this.frameSize);
-    let sample: Float32Array = new Float32Array(noise);
-    if (this.initialNoiseScale !== 1) for (let i = 0; i < sample.length; i++) sample[i] *= this.initialNoiseScale;
-    for (let i = 0; i < timesteps.length; i++) {
-      const tPrev = i + 1 < timesteps.length ? timesteps[i + 1] : -1;
-      const epsHat = await this.graphs.predictNoise(sample, timesteps[i], observation);
-      sample = ddimStep(sample, epsHat, timesteps[i], tPrev, this.alphasCumprod, sample, this.finalAlphaCumprod);
-    }
+    const sample = this.sample;
+    if (!this.noiseReady) this.drawNoise();
+    this.noiseReady = false;
+    const noise = record ? sample.slice() : sample;
+    if (this.initialNoiseScale !== 1) scaleBy(sample, this.initialNoiseScale);
     const from = (this.nObs - 1) * this.frameSize;
-    const executed = sample.subarray(from, from + this.nAct * this.frameSize);
-    this.countClamped(executed);
-    const frames = accumulate(this.current, executed, this.template, this.action);
+    const to = from + this.nAct * this.frameSize;
+    for (let i = 0; i < timesteps.length; i++) {
+      const last = i + 1 === timesteps.length;
+      const tPrev = last ? -1 : timesteps[i + 1];
+      const epsHat = await this.graphs.predictNoise(sample, timesteps[i], observation);
+      // Only the executed actions of the last update are used (all of them when recorded).
+      ddimStep(sample, epsHat, timesteps[i], tPrev, this.alphasCumprod, sample, this.finalAlphaCumprod,
+        last && !record ? from : 0, last && !record ? to : sample.length);
+    }
+    const executed = sample.subarray(from, to);
+    const frames = new Float32Array(this.nAct * this.frameSize);
+    this.clampedActions += accumulateInto(this.current, executed, this.template, this.action, frames);
     if (record) {
       record({
         c: this.c, audioWindowStart: this.windows.audioWindowStart(this.c), audioWindow: window, audioFeatures: features,
-        states: this.history.slice(), observation, noise, actions: sample, frames,
+        states: this.history.slice(), observation, noise, actions: sample.slice(), frames,
       });
     }
-    // The history keeps the newest N_obs states.
-    const all = new Float32Array((this.nObs + this.nAct) * this.frameSize);
-    all.set(this.history);
-    all.set(frames, this.history.length);
-    this.history = all.slice(this.nAct * this.frameSize);
+    this.pushHistory(frames);
     this.c += this.nAct;
     this.stepIndex++;
     return frames;
   }
 
-  private countClamped(actions: Float32Array): void {
-    for (let o = 0; o < actions.length; o += this.frameSize) {
-      let s = 0;
-      for (let i = o; i < o + this.frameSize; i++) s += actions[i] * actions[i];
-      if (Math.sqrt(s) / this.action.eps > this.maxNorm) this.clampedActions++;
+  /**
+   * Draws the next step's starting noise now, off its critical path: the worker calls this while
+   * the stream waits for audio. The noise source is still called once per step, in step order.
+   */
+  drawNoiseAhead(): void {
+    if (!this.noiseReady) this.drawNoise();
+    this.noiseReady = true;
+  }
+
+  private drawNoise(): void {
+    const sample = this.sample;
+    const drawn = this.noise(this.stepIndex, sample.length, sample);
+    if (drawn !== sample) {
+      if (drawn.length !== sample.length) throw new RangeError(`the noise source gave ${drawn.length} values for step ${this.stepIndex}, the step needs ${sample.length}`);
+      sample.set(drawn);
     }
+  }
+
+  /** The history keeps the newest N_obs states: the old ones shift down, the new frames go on top. */
+  private pushHistory(frames: Float32Array): void {
+    const size = this.frameSize;
+    const kept = Math.max(0, this.nObs - this.nAct);
+    if (kept > 0) this.history.copyWithin(0, this.nAct * size, this.nObs * size);
+    this.history.set(frames.subarray((this.nAct - (this.nObs - kept)) * size), kept * size);
   }
 }
 
-/** Standard normal noise from a seeded generator (xoshiro128** + Box-Muller). */
+/**
+ * Standard normal noise from a seeded generator: xoshiro128** for the bits, Marsaglia and Tsang's
+ * ziggurat (128 strips) for the shape. Almost every value costs one 32-bit draw, a compare and a
+ * multiply (no log, sqrt or trig), which makes a step's 10^5 values about ten times cheaper than
+ * Box-Muller; the tails past the last strip are sampled exactly (Marsaglia's tail method).
+ * Streams stay reproducible per seed; the golden runs bring their own recorded noise.
+ */
 export function gaussianNoise(seed: number): NoiseSource {
+  const { kn, wn, fn } = ZIGGURAT;
   let a = 0x9e3779b9 ^ seed, b = 0x243f6a88, c = 0xb7e15162, d = seed | 1;
-  const next = () => {
+  const nextInt = () => {
     const r = Math.imul(rotl(Math.imul(b, 5), 7), 9);
     const t = b << 9;
     c ^= a; d ^= b; b ^= c; a ^= d; c ^= t; d = rotl(d, 11);
-    return (r >>> 0) / 4294967296;
+    return r | 0;
   };
-  for (let i = 0; i < 16; i++) next();
-  return (_step, length) => {
-    const out = new Float32Array(length);
-    for (let i = 0; i < length; i += 2) {
-      const u = 1 - next(), v = next();
-      const m = Math.sqrt(-2 * Math.log(u));
-      out[i] = m * Math.cos(2 * Math.PI * v);
-      if (i + 1 < length) out[i + 1] = m * Math.sin(2 * Math.PI * v);
+  // In (0, 1): never 0, so that log() stays finite.
+  const uniform = () => ((nextInt() >>> 0) + 0.5) / 4294967296;
+  // The rare way out of the fast path: the wedge of strip iz, or the tail beyond ZIGGURAT_R.
+  const slow = (hz: number, iz: number): number => {
+    for (;;) {
+      const x = hz * wn[iz];
+      if (iz === 0) {
+        let tx: number, ty: number;
+        do { tx = -Math.log(uniform()) / ZIGGURAT_R; ty = -Math.log(uniform()); } while (ty + ty < tx * tx);
+        return hz > 0 ? ZIGGURAT_R + tx : -ZIGGURAT_R - tx;
+      }
+      if (fn[iz] + uniform() * (fn[iz - 1] - fn[iz]) < Math.exp(-0.5 * x * x)) return x;
+      hz = nextInt();
+      iz = hz & 127;
+      if (Math.abs(hz) < kn[iz]) return hz * wn[iz];
     }
-    return out;
   };
+  for (let i = 0; i < 16; i++) nextInt();
+  return (_step, length, out) => {
+    const o = out && out.length === length ? out : new Float32Array(length);
+    for (let i = 0; i < length; i++) {
+      const hz = nextInt();
+      const iz = hz & 127;
+      o[i] = Math.abs(hz) < kn[iz] ? hz * wn[iz] : slow(hz, iz);
+    }
+    return o;
+  };
+}
+
+/** Where the ziggurat's last strip ends and its tail begins (128 strips of equal area). */
+const ZIGGURAT_R = 3.442619855899;
+
+/** The strips' tables (Marsaglia and Tsang 2000, "The Ziggurat Method for Generating Random Variables"). */
+const ZIGGURAT = (() => {
+  const kn = new Float64Array(128), wn = new Float64Array(128), fn = new Float64Array(128);
+  const m1 = 2147483648, vn = 9.91256303526217e-3;
+  let dn = ZIGGURAT_R, tn = dn;
+  const q = vn / Math.exp(-0.5 * dn * dn);
+  kn[0] = (dn / q) * m1;
+  kn[1] = 0;
+  wn[0] = q / m1;
+  wn[127] = dn / m1;
+  fn[0] = 1;
+  fn[127] = Math.exp(-0.5 * dn * dn);
+  for (let i = 126; i >= 1; i--) {
+    dn = Math.sqrt(-2 * Math.log(vn / dn + Math.exp(-0.5 * dn * dn)));
+    kn[i + 1] = (dn / tn) * m1;
+    tn = dn;
+    fn[i] = Math.exp(-0.5 * dn * dn);
+    wn[i] = dn / m1;
+  }
+  return { kn, wn, fn };
+})();
+
+function scaleBy(x: Float32Array, s: number): void {
+  for (let i = 0; i < x.length; i++) x[i] *= s;
 }
 
 function rotl(x: number, k: number): number {

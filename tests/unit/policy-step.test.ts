@@ -1,0 +1,120 @@
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+import { describe, expect, it } from 'vitest';
+import { accumulate, accumulateInto, maxScaledNorm } from '../../src/core/actions';
+import { ddimStep } from '../../src/core/ddim';
+import { validateManifest, type Manifest } from '../../src/core/manifest';
+import { gaussianNoise, PolicyStream, type PolicyGraphs, type StepRecord } from '../../src/core/policy';
+import { MODEL_DIR } from './golden';
+
+// The policy step reuses its buffers (sample, history, noise) from step to step; these tests hold
+// it to the plain computation: same frames, a history that is the newest N_obs states, frames
+// that belong to the caller. The golden test holds it to the Python reference.
+
+const base = validateManifest(JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')), 'manifest.json');
+const V3 = base.vertex_count * 3;
+
+/** The manifest with other window sizes (as a short-look-ahead model has: N_act < N_obs). */
+function withWindows(horizon: number, nAct: number): Manifest {
+  return { ...base, windows: { ...base.windows, horizon, n_act: nAct } };
+}
+
+/** Graphs whose outputs depend on every input, so that a wrong buffer shows in the frames. */
+function echoGraphs(m: Manifest): PolicyGraphs {
+  const H = m.windows.horizon;
+  return {
+    encodeAudio: async (w) => Float32Array.from({ length: H * 4 }, (_, i) => w[(i * 37) % w.length]),
+    observe: async (states, feats) => {
+      let s = 0;
+      for (let i = 0; i < states.length; i += 101) s += states[i];
+      return Float32Array.from({ length: H * 4 }, (_, i) => s + feats[i % feats.length]);
+    },
+    predictNoise: async (x, t, obs) => Float32Array.from(x, (v, i) => 0.3 * v + 1e-3 * obs[i % obs.length] + t * 1e-4),
+  };
+}
+
+const template = Float32Array.from({ length: V3 }, (_, i) => 0.01 * Math.sin(i));
+const audio = (k: number, n: number) => Float32Array.from({ length: n }, (_, i) => Math.sin(0.01 * i + k));
+
+async function run(m: Manifest, steps: number, ahead: boolean, record?: (r: StepRecord) => void): Promise<Float32Array[]> {
+  const loop = new PolicyStream(m, template, echoGraphs(m), gaussianNoise(5));
+  loop.ddimSteps = 2;
+  const out: Float32Array[] = [];
+  for (let k = 0; k < steps; k++) {
+    if (ahead) loop.drawNoiseAhead();
+    out.push(await loop.step(audio(k, loop.audioWindow), record));
+  }
+  return out;
+}
+
+describe('PolicyStream step', () => {
+  for (const [horizon, nAct] of [[base.windows.horizon, base.windows.n_act], [10, 3]]) {
+    it(`keeps the newest N_obs states as its history (H ${horizon}, N_act ${nAct}, N_obs ${base.windows.n_obs})`, async () => {
+      const m = withWindows(horizon, nAct);
+      const records: StepRecord[] = [];
+      await run(m, 5, false, (r) => records.push(r));
+      const nObs = m.windows.n_obs;
+      for (let k = 0; k + 1 < records.length; k++) {
+        const all = new Float32Array((nObs + nAct) * V3);
+        all.set(records[k].states);
+        all.set(records[k].frames, nObs * V3);
+        expect(Array.from(records[k + 1].states)).toEqual(Array.from(all.subarray(nAct * V3)));
+      }
+      // Step k's first frame builds on the newest state of its history.
+      const frameBefore = records[1].states.subarray((nObs - 1) * V3);
+      expect(Array.from(frameBefore)).toEqual(Array.from(records[0].frames.subarray((nAct - 1) * V3)));
+    });
+  }
+
+  it('gives the same frames whether the noise is drawn ahead or in the step', async () => {
+    const m = withWindows(10, 3);
+    const inStep = await run(m, 4, false);
+    const ahead = await run(m, 4, true);
+    for (let k = 0; k < 4; k++) expect(Array.from(ahead[k])).toEqual(Array.from(inStep[k]));
+    // Recording (which keeps the whole DDIM sample) changes nothing either.
+    const recorded = await run(m, 4, false, () => {});
+    for (let k = 0; k < 4; k++) expect(Array.from(recorded[k])).toEqual(Array.from(inStep[k]));
+  });
+
+  it('hands out new frames each step (the worker transfers them to the page)', async () => {
+    const frames = await run(withWindows(10, 3), 3, false);
+    expect(frames[0].buffer).not.toBe(frames[1].buffer);
+    expect(frames[1].buffer).not.toBe(frames[2].buffer);
+    expect(Array.from(frames[0])).not.toEqual(Array.from(frames[1]));
+  });
+
+  it('refuses a noise source of the wrong length with the step it failed on', async () => {
+    const loop = new PolicyStream(base, template, echoGraphs(base), (_k, n) => new Float32Array(n - 1));
+    await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow(/gave \d+ values for step 0, the step needs \d+/);
+  });
+});
+
+describe('the step\'s arithmetic in place', () => {
+  it('accumulateInto equals accumulate bit for bit and counts clamped frames', () => {
+    const p = { eps: 1000, beta: 0.1, leak: 0.03 };
+    const noise = gaussianNoise(11);
+    const n = 4;
+    const actions = noise(0, n * V3).map((v) => 0.02 * v);
+    // Frame 2 beyond the domain: ||a|| / eps over the largest invertible norm.
+    const big = noise(1, V3);
+    let s = 0;
+    for (const v of big) s += v * v;
+    actions.set(big.map((v) => (v / Math.sqrt(s)) * p.eps * maxScaledNorm(p.beta) * 1.5), 2 * V3);
+    const start = template.map((t, i) => t + 1e-4 * Math.cos(i));
+    const out = new Float32Array(n * V3);
+    const clamped = accumulateInto(start, actions, template, p, out);
+    expect(clamped).toBe(1);
+    expect(Array.from(out)).toEqual(Array.from(accumulate(start, actions, template, p)));
+    expect(() => accumulateInto(start, actions.subarray(1), template, p, out)).toThrow(/not whole frames/);
+  });
+
+  it('a DDIM update over a range leaves the rest alone and matches the full update there', () => {
+    const noise = gaussianNoise(12);
+    const x = noise(0, 1000), e = noise(1, 1000);
+    const acp = base.scheduler.alphas_cumprod;
+    const full = ddimStep(x, e, 99, -1, acp, new Float32Array(1000), base.scheduler.final_alphas_cumprod);
+    const part = ddimStep(x, e, 99, -1, acp, new Float32Array(1000), base.scheduler.final_alphas_cumprod, 300, 700);
+    expect(Array.from(part.subarray(300, 700))).toEqual(Array.from(full.subarray(300, 700)));
+    expect(part.subarray(0, 300).every((v) => v === 0) && part.subarray(700).every((v) => v === 0)).toBe(true);
+  });
+});
