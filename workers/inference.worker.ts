@@ -7,6 +7,7 @@ import { FacePolicyError, toFacePolicyError } from '../src/core/errors';
 import type { Manifest } from '../src/core/manifest';
 import { AudioStream, gaussianNoise, PolicyStream } from '../src/core/policy';
 import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../src/core/protocol';
+import { chooseWasmThreads, type ThreadChoice } from '../src/core/threads';
 import { GraphClock } from './graph-clock';
 import { OrtGraphs, type Ort } from './ort-graphs';
 
@@ -30,11 +31,15 @@ let buffers: Extract<ToWorker, { type: 'init' }>['graphs'] | undefined;
 let template: Float32Array | undefined;
 let graphs: OrtGraphs | undefined;
 let info: BackendInfo | undefined;
-let wasmThreads = 1;
+let wasmThreads: ThreadChoice = { threads: 1, reason: '1 thread' };
 let gpuDevice: GPUDevice | undefined;
 let gpuLost: string | undefined;
 
-interface Stream { id: number; loop: PolicyStream; audio: AudioStream; ended: boolean }
+interface Stream {
+  id: number; loop: PolicyStream; audio: AudioStream; ended: boolean;
+  /** The step's audio window, reused step after step. */
+  window: Float32Array<ArrayBuffer>;
+}
 /** Every open stream (several faces share this worker and its sessions), in turn order. */
 const streams = new Map<number, Stream>();
 let busy = false;
@@ -53,7 +58,7 @@ async function handle(msg: ToWorker): Promise<void> {
         if (!manifest || !graphs || !template) throw new FacePolicyError('model-load-failed', 'start before the model was loaded');
         const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed));
         loop.ddimSteps = msg.ddimSteps;
-        streams.set(msg.stream, { id: msg.stream, loop, audio: new AudioStream(), ended: false });
+        streams.set(msg.stream, { id: msg.stream, loop, audio: new AudioStream(), ended: false, window: new Float32Array(loop.audioWindow) });
         break;
       }
       case 'audio': {
@@ -105,10 +110,7 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   buffers = msg.graphs;
   template = msg.template;
   wasmPaths = msg.wasmPaths;
-  const cores = scope.navigator.hardwareConcurrency || 1;
-  // Threads need SharedArrayBuffer, i.e. cross-origin isolation; without it ORT would silently use 1.
-  // One core is left to the page, which renders every frame.
-  wasmThreads = scope.crossOriginIsolated ? (msg.threads > 0 ? msg.threads : Math.min(4, Math.max(1, cores - 1))) : 1;
+  wasmThreads = chooseWasmThreads({ requested: msg.threads, cores: scope.navigator.hardwareConcurrency || 1, crossOriginIsolated: scope.crossOriginIsolated });
   let reason: string | undefined;
   if (msg.backend !== 'wasm') {
     try {
@@ -121,7 +123,7 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   }
   if (!graphs) {
     graphs = await createWasm();
-    info = { backend: 'wasm', threads: wasmThreads, fallbackReason: reason };
+    info = wasmInfo(reason);
   }
   post({ type: 'ready', info: info! });
 }
@@ -156,7 +158,7 @@ async function createWebGpu(): Promise<OrtGraphs> {
     throw new Error(`WebGPU failed its first run: ${(e as Error).message}`);
   }
   const ai = adapter.info;
-  info = { backend: 'webgpu', threads: 1, adapter: ai ? [ai.vendor, ai.architecture, ai.description].filter(Boolean).join(' ') : undefined };
+  info = { backend: 'webgpu', threads: 1, threadsReason: 'WebGPU runs the graphs (onnxruntime-web\'s WebAssembly part on 1 thread)', adapter: ai ? [ai.vendor, ai.architecture, ai.description].filter(Boolean).join(' ') : undefined };
   return g;
 }
 
@@ -164,11 +166,22 @@ async function createWasm(): Promise<OrtGraphs> {
   const ort = (await import('onnxruntime-web/wasm')) as unknown as Ort;
   ort.env.logLevel = 'error';
   if (wasmPaths) ort.env.wasm.wasmPaths = wasmPaths;
-  ort.env.wasm.numThreads = wasmThreads;
+  ort.env.wasm.numThreads = wasmThreads.threads;
   ort.env.wasm.simd = true;
-  const g = await OrtGraphs.create(ort, manifest!, buffers!, 'wasm');
+  const g = await OrtGraphs.create(ort, manifest!, buffers!, 'wasm', wasmThreads.threads > 1 ? STOP_SPINNING : undefined);
   await warmUp(g);
   return g;
+}
+
+/**
+ * With threads, ORT's pool threads spin after each run waiting for more work; between graph calls
+ * (the step's JavaScript, and the ~0.1-0.25 s the stream waits for audio) that spinning takes the
+ * core the page renders on. Stopped after every run; the next run wakes them.
+ */
+const STOP_SPINNING = { session: { force_spinning_stop: '1' } };
+
+function wasmInfo(fallbackReason?: string): BackendInfo {
+  return { backend: 'wasm', threads: wasmThreads.threads, threadsReason: wasmThreads.reason, fallbackReason };
 }
 
 async function warmUp(g: OrtGraphs): Promise<void> {
@@ -184,7 +197,7 @@ async function warmUp(g: OrtGraphs): Promise<void> {
 async function fallBackToWasm(reason: string): Promise<void> {
   const old = graphs;
   graphs = await createWasm();
-  info = { backend: 'wasm', threads: wasmThreads, fallbackReason: reason };
+  info = wasmInfo(reason);
   for (const s of streams.values()) s.loop.graphs = graphs;
   gpuDevice = undefined;
   gpuLost = undefined;
@@ -271,6 +284,8 @@ async function pumpSteps(): Promise<void> {
         streams.delete(s.id);
       }
     }
+    // Nothing can run now: each stream waits for audio. Its next noise is drawn meanwhile.
+    for (const s of streams.values()) s.loop.drawNoiseAhead();
   } finally {
     busy = false;
   }
@@ -279,7 +294,7 @@ async function pumpSteps(): Promise<void> {
 async function runStep(s: Stream): Promise<void> {
   const { loop, audio } = s;
   if (gpuLost && info?.backend === 'webgpu') await fallBackToWasm(gpuLost);
-  const window = audio.window(loop.windows.audioWindowStart(loop.c), loop.audioWindow);
+  const window = audio.window(loop.windows.audioWindowStart(loop.c), loop.audioWindow, s.window);
   const first = loop.c + 1;
   const clock = new GraphClock(loop.graphs);
   loop.graphs = clock;

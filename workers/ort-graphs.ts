@@ -18,10 +18,12 @@ export class OrtGraphs implements PolicyGraphs {
     readonly backend: Backend,
   ) {}
 
-  static async create(ort: Ort, manifest: Manifest, graphs: Record<GraphName, ArrayBuffer>, backend: Backend): Promise<OrtGraphs> {
+  /** `extra`: session config entries (onnxruntime's session option keys, e.g. session.force_spinning_stop). */
+  static async create(ort: Ort, manifest: Manifest, graphs: Record<GraphName, ArrayBuffer>, backend: Backend, extra?: Record<string, unknown>): Promise<OrtGraphs> {
     const options: OrtModule.InferenceSession.SessionOptions = {
       executionProviders: [backend],
       graphOptimizationLevel: 'all',
+      ...(extra ? { extra } : {}),
     };
     const sessions = {} as Record<GraphName, OrtModule.InferenceSession>;
     for (const g of GRAPH_NAMES) {

@@ -70,7 +70,10 @@ export interface SelfTestResult {
 
 export interface BackendInfo {
   backend: Backend;
+  /** WebAssembly threads onnxruntime-web runs with (1 on WebGPU). */
   threads: number;
+  /** Why that many (core/threads.ts): what was asked, the cores, cross-origin isolation. */
+  threadsReason?: string;
   /** Why a preferred backend was not used (or was dropped), when that happened. */
   fallbackReason?: string;
   adapter?: string;
