@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 from facepolicy.training import train as T  # noqa: E402
 from facepolicy.training.config import TrainConfig  # noqa: E402
 from facepolicy.model.checkpoint import CheckpointError, load_model, read_checkpoint  # noqa: E402
-from facepolicy.training.synthetic import SyntheticDataset  # noqa: E402
+from synthetic_dataset import SyntheticDataset  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)

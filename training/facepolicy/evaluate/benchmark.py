@@ -1,12 +1,9 @@
-"""Speed of one policy step of an exported model on native onnxruntime (a printed table, not a test):
+"""Speed of one policy step of an exported model on native onnxruntime, its FLOPs (matrix ops, with
+the shapes of one real run) and onnxruntime's MatMul ceiling on this machine (docs/bench.md):
 
     python -m facepolicy.evaluate.benchmark models/default --threads 2 --ddim-steps 2 4 8
     python -m facepolicy.evaluate.benchmark models/default --json      # one JSON object (npm run bench)
-
-Besides wall times per graph and per step it counts the model's FLOPs per step (matrix ops:
-MatMul, Gemm, Conv, ConvTranspose, Einsum, GRU, with the shapes seen in one real run) and measures
-what onnxruntime achieves on a single MatMul on this machine, the ceiling the step is held against.
-`--write-matmul DIR` writes those MatMul graphs, so the browser benchmark times the same ones.
+    python -m facepolicy.evaluate.benchmark models/default --write-matmul DIR   # the browser times the same MatMuls
 """
 from __future__ import annotations
 

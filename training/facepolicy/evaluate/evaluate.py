@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from ..contract.stream import add_sampling_arguments
 from ..cores import passive_omp_wait
 from .sources import add_source_arguments
@@ -41,12 +43,22 @@ def markdown_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def summarise(ids, per: list[dict], **extra) -> dict:
+    """Means over all sequences, `extra`, and the means per voice family ('espeak-en-US-m3/0004' ->
+    'espeak': the synthesis engine that made the voice)."""
+    from .metrics import aggregate
+
+    groups: dict[str, list] = {}
+    for sid, m in zip(ids, per):
+        groups.setdefault(sid.split("/")[0].split("-")[0], []).append(m)
+    return {**aggregate(per), **extra, "by_voice_family": {k: aggregate(v) for k, v in sorted(groups.items())}}
+
+
 def evaluate_runtime(runtime, ds, ids, ddim_steps, seed, progress=True, initial_noise_scale=None):
-    import numpy as np
     from tqdm import tqdm
 
     from ..contract.stream import gaussian_noise, run_stream
-    from .metrics import aggregate, sequence_metrics
+    from .metrics import sequence_metrics
 
     per, clamped = [], 0
     for i, sid in enumerate(tqdm(ids, desc="model", disable=not progress)):
@@ -55,31 +67,12 @@ def evaluate_runtime(runtime, ds, ids, ddim_steps, seed, progress=True, initial_
                          n_frames=len(seq.vertices), initial_noise_scale=initial_noise_scale)
         clamped += res.clamped_actions
         per.append(sequence_metrics(res.frames, seq.vertices, np.asarray(ds.template), ds.lip, ds.upper_face, ds.fps))
-    out = aggregate(per)
-    out["clamped_actions"] = clamped
-    out["by_voice_family"] = by_family(ids, per)
-    return out
-
-
-def voice_family(sequence_id: str) -> str:
-    """'espeak-en-US-m3/0004' -> 'espeak': which synthesis engine made the voice."""
-    return sequence_id.split("/")[0].split("-")[0]
-
-
-def by_family(ids, per) -> dict:
-    from .metrics import aggregate
-
-    groups: dict[str, list] = {}
-    for sid, m in zip(ids, per):
-        groups.setdefault(voice_family(sid), []).append(m)
-    return {k: aggregate(v) for k, v in sorted(groups.items())}
+    return summarise(ids, per, clamped_actions=clamped)
 
 
 def evaluate_baselines(ds, ids, template_asset, fit_sequences, seed):
-    import numpy as np
-
     from .baselines import JawHeuristic
-    from .metrics import aggregate, sequence_metrics
+    from .metrics import sequence_metrics
 
     tmpl = np.asarray(ds.template, np.float32)
     heuristic = JawHeuristic.for_head(tmpl, template_asset, ds.sample_rate, ds.fps)
@@ -87,18 +80,15 @@ def evaluate_baselines(ds, ids, template_asset, fit_sequences, seed):
     static, loud = [], []
     for sid in ids:
         seq = ds[sid]
-        t = len(seq.vertices)
-        static.append(sequence_metrics(np.repeat(tmpl[None], t, 0), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
-        loud.append(sequence_metrics(heuristic.predict(seq.audio, t), seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
-    return {"static template": {**aggregate(static), "by_voice_family": by_family(ids, static)},
-            "loudness → jawOpen": {**aggregate(loud), "by_voice_family": by_family(ids, loud),
-                                   "gain": heuristic.gain, "range_db": heuristic.range_db}}
+        for out, pred in ((static, np.repeat(tmpl[None], len(seq.vertices), 0)),
+                          (loud, heuristic.predict(seq.audio, len(seq.vertices)))):
+            out.append(sequence_metrics(pred, seq.vertices, tmpl, ds.lip, ds.upper_face, ds.fps))
+    return {"static template": summarise(ids, static),
+            "loudness → jawOpen": {**summarise(ids, loud), "gain": heuristic.gain, "range_db": heuristic.range_db}}
 
 
 def run(args) -> int:
     passive_omp_wait()
-    import numpy as np
-
     from ..datasets import open_dataset
     from ..files import write_json_atomic
     from ..template import SHIPPED_TEMPLATE, load_template

@@ -1,17 +1,6 @@
-"""Quality metrics on vertex sequences (T, V, 3) in metres, with the template's region masks.
-
-- MVE: mean over frames and vertices of the L2 vertex error.
-- LVE: per frame, the maximum over lip vertices of the squared L2 error; averaged over frames
-  (the CodeTalker / FaceDiffuser / UniTalker definition).
-- UFVE: mean L2 error over upper-face vertices.
-- FDD: upper-face dynamics deviation (CodeTalker): for each upper-face vertex the standard
-  deviation over time of its squared displacement from the template, averaged over the vertices;
-  FDD is that value for the ground truth minus that for the prediction (signed per sequence; the
-  evaluation reports the mean of its absolute value and the signed mean).
-- Lip jerk: mean norm of the third time derivative of lip vertex positions (m/s^3): smoothness.
-- Mouth opening: the vertical gap between the inner edges of the lips on the midline, per frame,
-  and the Pearson r of its track with another's.
-"""
+"""Quality metrics on vertex sequences (T, V, 3) in metres, with the template's region masks: MVE,
+LVE, UFVE, FDD and lip jerk (defined in docs/results.md, "Metric definitions"), and the mouth
+opening (the inner-lip gap on the midline) with the Pearson r of its track against another's."""
 from __future__ import annotations
 
 import numpy as np

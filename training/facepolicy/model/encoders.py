@@ -8,7 +8,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
-
 def mel_filterbank(sample_rate: int, n_fft: int, n_mels: int, f_min: float = 20.0, f_max: float | None = None) -> np.ndarray:
     """(n_mels, n_fft // 2 + 1) triangular filters on the HTK mel scale, Slaney-normalised."""
     f_max = f_max or sample_rate / 2

@@ -22,7 +22,6 @@ from .config import ModelConfig
 from .encoders import AudioEncoder, HubertAudioEncoder, Perception, WhisperAudioEncoder
 from .unet import ConditionalUnet1D
 
-LOSS_WEIGHTS = {"diff": 1.0, "rec": 2.0, "vel": 0.5}  # the ModelConfig defaults (loss_diff, loss_rec, loss_vel)
 MIN_SNR_GAMMA = 5.0
 
 

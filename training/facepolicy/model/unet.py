@@ -14,7 +14,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
-
 class SinusoidalStepEmbedding(nn.Module):
     def __init__(self, dim: int):
         super().__init__()

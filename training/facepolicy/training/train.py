@@ -102,10 +102,7 @@ def train(ds, tc: TrainConfig) -> int:
     # --- processes and devices --------------------------------------------------------------
     ddp = "WORLD_SIZE" in os.environ  # set by torchrun, also for a single process
     rank = int(os.environ.get("RANK", "0"))
-    if tc.device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    else:
-        device = tc.device
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if tc.device == "auto" else tc.device
     if ddp:
         dist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
         if device == "cuda":
@@ -273,9 +270,7 @@ def train(ds, tc: TrainConfig) -> int:
             for k, v in losses.items():
                 running[k] = running.get(k, 0.0) + v.item()
             bar.update(1)
-            now = time.time()
-            trained_s += now - t_last
-            t_last = now
+            trained_s += time.time() - t_last
             last_step = finished()
             if main_process and step % tc.log_every == 0:
                 row = {"kind": "train", "step": step, "lr": lr, "trained_s": round(trained_s, 1),

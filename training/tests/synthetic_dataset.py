@@ -1,10 +1,10 @@
 """A tiny in-memory FaceDataset with a learnable audio -> face relation (voiced bursts open the
-jaw, silence closes it), for tests and smoke runs that must not depend on a generated corpus."""
+jaw, silence closes it), for the training tests, which must not depend on a generated corpus."""
 from __future__ import annotations
 
 import numpy as np
 
-from ..datasets.base import Sequence, check_split
+from facepolicy.datasets.base import Sequence, check_split
 
 
 def bursts(rng: np.random.Generator, seconds: float, sample_rate: int, fps: float):
