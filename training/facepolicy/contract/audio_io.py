@@ -73,21 +73,20 @@ def check_length(seconds: float, name: str) -> None:
                          f"(e.g. ffmpeg -i in -f segment -segment_time {MAX_SECONDS:.0f} part%03d.wav)")
 
 
-def _read_soundfile(path: Path, sf) -> tuple[np.ndarray, int]:
-    """Mono float32 and its rate, the header checked before any sample is read, mixed down block
-    by block (a 32-channel file never sits in memory whole)."""
-    with sf.SoundFile(str(path)) as f:
-        check_header(str(path), f.samplerate, f.channels, f.frames)
-        limit = int(MAX_SECONDS * f.samplerate) + _BLOCK
-        parts, total = [], 0
-        for block in f.blocks(blocksize=_BLOCK, dtype="float32", always_2d=True):
-            _check_samples(block, str(path))
-            mono = block.mean(axis=1, dtype=np.float32) if block.shape[1] > 1 else block[:, 0].copy()
-            parts.append(mono)
-            total += len(mono)
-            if total > limit:
-                break
-        return (np.concatenate(parts) if parts else np.zeros(0, np.float32)), f.samplerate
+def _read_soundfile(f, name: str) -> tuple[np.ndarray, int]:
+    """Mono float32 and its rate from an open soundfile.SoundFile, the header checked before any
+    sample is read, mixed down block by block (a 32-channel file never sits in memory whole)."""
+    check_header(name, f.samplerate, f.channels, f.frames)
+    limit = int(MAX_SECONDS * f.samplerate) + _BLOCK
+    parts, total = [], 0
+    for block in f.blocks(blocksize=_BLOCK, dtype="float32", always_2d=True):
+        _check_samples(block, name)
+        mono = block.mean(axis=1, dtype=np.float32) if block.shape[1] > 1 else block[:, 0].copy()
+        parts.append(mono)
+        total += len(mono)
+        if total > limit:
+            break
+    return (np.concatenate(parts) if parts else np.zeros(0, np.float32)), f.samplerate
 
 
 def _check_samples(audio: np.ndarray, name: str) -> None:
@@ -112,24 +111,21 @@ def read_audio(path: str | Path, sample_rate: int) -> np.ndarray:
         raise AudioError(f"{path}: no such file")
     if path.stat().st_size == 0:
         raise AudioError(f"{path}: empty file (0 bytes); record or export it again")
+    name = str(path)
     try:
-        with sf.SoundFile(str(path)):
-            readable = True
+        f = sf.SoundFile(name)
     except (sf.LibsndfileError, RuntimeError, TypeError, ValueError):
-        readable = False
-    if readable:
+        f = None  # not a format libsndfile reads
+    if f is None:
+        audio = _decode_ffmpeg(path, sample_rate)
+    else:
         try:
-            data, rate = _read_soundfile(path, sf)
+            with f:
+                data, rate = _read_soundfile(f, name)
         except (sf.LibsndfileError, RuntimeError) as exc:
             raise AudioError(f"{path}: cannot be decoded ({exc}); the file is damaged: convert it again") from exc
-        check_length(len(data) / rate, str(path))  # before resampling: the header may have lied
+        check_length(len(data) / rate, name)  # before resampling: the header may have lied
         audio = resample(data, rate, sample_rate)
-    else:
-        audio = _decode_ffmpeg(path, sample_rate)
-    return check_audio(audio, sample_rate, str(path))
-
-
-def check_audio(audio: np.ndarray, sample_rate: int, name: str = "audio") -> np.ndarray:
     check_length(len(audio) / sample_rate, name)
     _check_samples(audio, name)
     # Clipped or over-range input plays as full scale; the model was trained on [-1, 1].

@@ -177,14 +177,9 @@ class _Fields:
 
 
 def _describe(value) -> str:
-    if isinstance(value, dict):
-        return "an object"
-    if isinstance(value, list):
-        return "a list"
-    if value is None:
-        return "null"
-    kind = ("a boolean" if isinstance(value, bool) else
-            "a string" if isinstance(value, str) else "a number")
+    if isinstance(value, (dict, list)) or value is None:
+        return "an object" if isinstance(value, dict) else "a list" if isinstance(value, list) else "null"
+    kind = "a boolean" if isinstance(value, bool) else "a string" if isinstance(value, str) else "a number"
     return f"{kind} ({json.dumps(value)[:60]})"
 
 
