@@ -4,6 +4,12 @@ import { looksLikeWav, MAX_CHANNELS, parseWav, type DecodedAudio } from './wav';
 /** Largest audio file played (default): a 346 MB WAV froze the page for 4 s while it decoded. */
 export const MAX_AUDIO_BYTES = 200e6;
 /**
+ * Longest decoded audio played (default), seconds. The byte cap alone does not bound a compressed
+ * file: 200 MB of MP3 or Ogg decode to hours, gigabytes of float samples in the page.
+ */
+export const MAX_AUDIO_SECONDS = 30 * 60;
+
+/**
  * Float samples are nominally within ±1; a little over is normal (inter-sample peaks, loud
  * masters), this far over (+12 dB) means the file's scale is wrong and the face would be garbage.
  */
@@ -76,32 +82,47 @@ export interface AudioDecoder {
  * other formats go to the browser's decoder, with our own sniffing so that a failure still says
  * what the file appears to be.
  */
-export async function decodeAudioFile(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes = MAX_AUDIO_BYTES): Promise<DecodedAudio> {
-  const audio = await decodeUnchecked(data, name, decoder, maxBytes);
+export async function decodeAudioFile(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes = MAX_AUDIO_BYTES, maxSeconds = MAX_AUDIO_SECONDS): Promise<DecodedAudio> {
+  const audio = await decodeUnchecked(data, name, decoder, maxBytes, maxSeconds);
   checkSamples(audio.channels, name);
   return audio;
 }
 
-async function decodeUnchecked(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes: number): Promise<DecodedAudio> {
+const duration = (s: number) => (s >= 3600 ? `${Math.floor(s / 3600)} h ${Math.round((s % 3600) / 60)} min` : s >= 60 ? `${Math.floor(s / 60)} min ${Math.round(s % 60)} s` : `${s.toFixed(1)} s`);
+
+/** Refuses decoded audio longer than `maxSeconds`, before its samples are copied or played. */
+export function checkAudioDuration(frames: number, sampleRate: number, channels: number, name: string, maxSeconds = MAX_AUDIO_SECONDS): void {
+  const seconds = frames / sampleRate;
+  if (seconds > maxSeconds) {
+    throw new FacePolicyError('audio-too-large',
+      `${name} decodes to ${duration(seconds)} of audio (${frames} samples × ${channels} channel(s) at ${sampleRate} Hz, ` +
+      `${mb(frames * channels * 4)} of samples); audio up to ${duration(maxSeconds)} is played. Cut it into shorter parts.`);
+  }
+}
+
+async function decodeUnchecked(data: ArrayBuffer, name: string, decoder: AudioDecoder, maxBytes: number, maxSeconds: number): Promise<DecodedAudio> {
   const bytes = new Uint8Array(data);
   if (bytes.length === 0) throw new FacePolicyError('audio-empty', `${name} is empty (0 bytes).`);
   checkAudioSize(bytes.length, name, maxBytes);
   const format = sniffFormat(bytes);
   if (format === 'WAV') {
+    let wav: DecodedAudio;
     try {
-      return parseWav(data, name);
+      wav = parseWav(data, name);
     } catch (e) {
       // A WAV codec we do not decode ourselves (ADPCM, GSM...) may still be one the browser knows.
       if (!(e instanceof FacePolicyError) || e.code !== 'audio-unsupported') throw e;
       const decoded = await tryBrowserDecode(data, decoder);
-      if (decoded) return fromAudioBuffer(decoded, `${format} (browser-decoded)`);
+      if (decoded) return fromAudioBuffer(decoded, `${format} (browser-decoded)`, name, maxSeconds);
       throw e;
     }
+    checkAudioDuration(wav.channels[0]?.length ?? 0, wav.sampleRate, wav.channels.length, name, maxSeconds);
+    return wav;
   }
   const decoded = await tryBrowserDecode(data, decoder);
   if (decoded) {
     if (decoded.length === 0) throw new FacePolicyError('audio-empty', `${name} decodes to no audio samples.`);
-    return fromAudioBuffer(decoded, format ?? 'browser-decoded audio');
+    return fromAudioBuffer(decoded, format ?? 'browser-decoded audio', name, maxSeconds);
   }
   if (format) {
     throw new FacePolicyError('audio-corrupt',
@@ -120,7 +141,9 @@ async function tryBrowserDecode(data: ArrayBuffer, decoder: AudioDecoder): Promi
   }
 }
 
-function fromAudioBuffer(b: AudioBuffer, format: string): DecodedAudio {
+function fromAudioBuffer(b: AudioBuffer, format: string, name: string, maxSeconds: number): DecodedAudio {
+  // Before the channels are copied: a too-long decode is refused without doubling its memory.
+  checkAudioDuration(b.length, b.sampleRate, b.numberOfChannels, name, maxSeconds);
   const channels = Array.from({ length: b.numberOfChannels }, (_, c) => new Float32Array(b.getChannelData(c)));
   return { sampleRate: b.sampleRate, channels, description: `${format}, ${b.numberOfChannels} ch, ${b.sampleRate} Hz` };
 }

@@ -1,20 +1,12 @@
 import { FacePolicyError } from '../core/errors';
-import { StreamingResampler } from './resample';
-import captureWorkletUrl from './worklets/capture.worklet.ts?worker&url';
+import { AudioCapture } from './capture';
 
 /**
- * Live microphone input at the model's sample rate. The AudioContext is created at that rate so
- * the browser resamples the device for us; where a browser refuses to connect a device to a
- * context of another rate, we capture at the device rate and resample ourselves.
+ * Live microphone input at the model's sample rate: getUserMedia, then the same capture as any
+ * other stream (src/audio/capture.ts). The tracks are the microphone's own: stopped on stop().
  */
 export class Microphone {
-  private constructor(
-    private readonly stream: MediaStream,
-    readonly context: AudioContext,
-    private readonly node: AudioWorkletNode,
-    private readonly source: MediaStreamAudioSourceNode,
-    readonly deviceLabel: string,
-  ) {}
+  private constructor(private readonly capture: AudioCapture) {}
 
   /** Asks for the microphone and starts delivering mono samples at `sampleRate` to `onSamples`. */
   static async open(sampleRate: number, onSamples: (samples: Float32Array) => void): Promise<Microphone> {
@@ -30,43 +22,33 @@ export class Microphone {
     } catch (e) {
       throw micError(e);
     }
-    const track = stream.getAudioTracks()[0];
     try {
-      let context: AudioContext;
-      let source: MediaStreamAudioSourceNode;
-      let resampler: StreamingResampler | undefined;
-      try {
-        context = new AudioContext({ sampleRate, latencyHint: 'interactive' });
-        source = context.createMediaStreamSource(stream);
-      } catch {
-        context = new AudioContext({ latencyHint: 'interactive' });
-        source = context.createMediaStreamSource(stream);
-        resampler = new StreamingResampler(context.sampleRate, sampleRate);
-      }
-      await context.audioWorklet.addModule(captureWorkletUrl);
-      const node = new AudioWorkletNode(context, 'facepolicy-capture', { numberOfInputs: 1, numberOfOutputs: 0 });
-      node.port.onmessage = (e: MessageEvent<Float32Array>) => {
-        onSamples(resampler ? resampler.push(e.data) : e.data);
-      };
-      source.connect(node);
-      await context.resume();
-      return new Microphone(stream, context, node, source, track?.label ?? 'microphone');
+      return new Microphone(await AudioCapture.fromStream(stream, sampleRate, onSamples, { stopTracks: true }));
     } catch (e) {
-      stream.getTracks().forEach((t) => t.stop());
-      throw e instanceof FacePolicyError ? e : new FacePolicyError('mic-failed', `The microphone could not be started: ${(e as Error).message}`);
+      throw new FacePolicyError('mic-failed', `The microphone could not be started: ${(e as Error).message.replace(/^The audio could not be captured: /, '')}`);
     }
+  }
+
+  get deviceLabel(): string {
+    return this.capture.label === 'audio track' ? 'microphone' : this.capture.label;
+  }
+
+  get context(): AudioContext {
+    return this.capture.context;
+  }
+
+  /** Seconds of audio the capture holds before the page sees it (worklet batch + input buffering). */
+  get bufferSeconds(): number {
+    return this.capture.bufferSeconds;
   }
 
   /** Clock time (seconds) of the audio context that captures. */
   get currentTime(): number {
-    return this.context.currentTime;
+    return this.capture.currentTime;
   }
 
-  async stop(): Promise<void> {
-    this.node.port.postMessage('stop');
-    this.source.disconnect();
-    this.stream.getTracks().forEach((t) => t.stop());
-    await this.context.close();
+  stop(): Promise<void> {
+    return this.capture.stop();
   }
 }
 

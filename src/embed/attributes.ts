@@ -41,7 +41,7 @@ export interface FacePolicyProperties {
   /** Audio URL for `playUrl()` and `autoplay` (`src`). */
   src: string | null;
   autoplay: boolean;
-  /** Allow a model folder on another origin (`allow-cross-origin`); read when the element connects. */
+  /** Allow a model folder on another origin (`allow-cross-origin`); read at each load, so a change applies to the next one. */
   allowCrossOrigin: boolean;
   /** Base URL of `ort/` and `basis/` (`assets`); read when the element connects. */
   assets: string | null;

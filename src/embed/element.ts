@@ -1,6 +1,6 @@
 import type { BackendPreference } from '../core/protocol';
 import type { CameraOptions } from '../face/FaceRenderer';
-import type { AudioInput, FaceEventMap, FaceOptions } from '../player/events';
+import type { AttachOptions, AttachSource, AudioInput, FaceEventMap, FaceOptions, PcmChunk } from '../player/events';
 import { FacePlayer } from '../player/face-player';
 import type { LoadProgress } from '../player/model-loader';
 import { FacePolicyError } from '../core/errors';
@@ -31,11 +31,11 @@ const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
 
 /**
  * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
- * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin), assets (base URL of the library's runtime files),
+ * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin, read at each load), assets (base URL of the library's runtime files),
  * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
  * camera-distance, camera-fov; each is also a property in camelCase (`ddimSteps`, `cameraYaw`, …)
  * that reads and sets the attribute. Events (on the element): progress (with `fraction`, 0..1),
- * ready, backend, frame, step, status, error (`code`, `message`), end.
+ * ready, backend, frame, step, status, live, error (`code`, `message`), end.
  */
 export interface FacePolicyElement extends FacePolicyProperties {}
 export class FacePolicyElement extends HTMLElement {
@@ -150,6 +150,7 @@ export class FacePolicyElement extends HTMLElement {
   private async loadModel(): Promise<void> {
     this.progress.reset();
     try {
+      this.face!.setAllowCrossOrigin(this.hasAttribute('allow-cross-origin')); // as it is now, not when connected
       await this.face!.load(this.getAttribute('model')!);
     } catch {
       return; // shown and fired as `error`
@@ -177,7 +178,9 @@ export class FacePolicyElement extends HTMLElement {
     if (modelUrl) this.setAttribute('model', modelUrl); // attributeChangedCallback loads it
     if (modelUrl) return this.requireFace().loaded();
     this.progress.reset();
-    return this.requireFace().load();
+    const face = this.requireFace();
+    face.setAllowCrossOrigin(this.hasAttribute('allow-cross-origin'));
+    return face.load();
   }
 
   playFile(file: Blob, name?: string): Promise<void> {
@@ -195,6 +198,36 @@ export class FacePolicyElement extends HTMLElement {
 
   startMic(): Promise<void> {
     return this.requireFace().startMic();
+  }
+
+  /** Drives the face from a MediaStream, a MediaStreamTrack (e.g. WebRTC) or an AudioNode (FacePlayer.attach). */
+  attach(source: AttachSource, opts?: AttachOptions): Promise<void> {
+    return this.requireFace().attach(source, opts);
+  }
+
+  /** Animates a mono PCM chunk as it arrives (FacePlayer.push). */
+  push(chunk: PcmChunk, sampleRate: number): void {
+    this.requireFace().push(chunk, sampleRate);
+  }
+
+  /** The pushed utterance is complete (FacePlayer.end). */
+  end(): void {
+    this.face?.end();
+  }
+
+  /** Stops the current utterance at once; the face eases to rest (FacePlayer.interrupt). */
+  interrupt(): void {
+    this.face?.interrupt();
+  }
+
+  /** Seconds the face lags the audio it is given now (FacePlayer.inputDelay; 0 for files). */
+  get inputDelay(): number {
+    return this.face?.inputDelay ?? 0;
+  }
+
+  /** Seconds to delay the page's playback of pushed audio by (FacePlayer.pushDelay); undefined before a model is loaded. */
+  get pushDelay(): number | undefined {
+    return this.face?.pushDelay;
   }
 
   stop(): void {

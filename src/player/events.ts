@@ -2,7 +2,9 @@ import type { FacePolicyErrorCode } from '../core/errors';
 import type { BackendInfo, BackendPreference } from '../core/protocol';
 import type { CameraOptions } from '../face/FaceRenderer';
 import type { FileSessionStatus } from './file-session';
+import type { CaptureStatus } from './capture-session';
 import type { MicStatus } from './mic-session';
+import type { PushStatus } from './push-session';
 import type { LoadProgress } from './model-loader';
 
 export interface FaceOptions {
@@ -24,6 +26,11 @@ export interface FaceOptions {
   workerHangMs?: number;
   /** Largest audio file `playFile` / `playUrl` accept, bytes (default 200 MB), checked before decoding. */
   maxAudioBytes?: number;
+  /**
+   * Longest audio `playFile` / `playUrl` play, seconds of decoded sound (default 1800). Checked
+   * after decoding (a compressed file's length is known only then), before it is copied or played.
+   */
+  maxAudioSeconds?: number;
   /** DDIM steps per policy step (default: the model's own default). */
   ddimSteps?: number;
   backend?: BackendPreference;
@@ -40,6 +47,11 @@ export interface FaceOptions {
   camera?: CameraOptions;
   /** Solve the template's ARKit blendshape weights for every frame (in the `frame` event). */
   arkit?: boolean;
+  /**
+   * Seconds of compute the face allows for on live input (`push`, `attach`) beyond the model's
+   * look-ahead; default 0.25. The delay of pushed audio (`pushDelay`) is look-ahead + this.
+   */
+  computeAllowance?: number;
   /** Seconds of animation kept for export (default 120 for files, 30 for the microphone; a minute of the default head is 58 MB). */
   recordSeconds?: number;
 }
@@ -60,10 +72,18 @@ export interface ReadyDetail {
   model: string;
   vertexCount: number;
   fps: number;
+  /** The model's look-ahead, seconds: the least a live source's face can lag its voice. */
+  lookahead: number;
+  /**
+   * Seconds by which the page delays its playback of pushed audio to be in sync with the face:
+   * look-ahead + `computeAllowance` (FacePlayer.pushDelay). Attached sources report theirs in `status`.
+   */
+  pushDelay: number;
 }
 
 export interface EndDetail {
-  reason: 'ended' | 'stopped';
+  /** 'interrupted': interrupt() cut the utterance (the face eases to rest). */
+  reason: 'ended' | 'stopped' | 'interrupted';
   /** Frames recorded (frame 0, the rest pose, included). */
   frames: number;
   /** Times a file's playback paused because the model fell behind (0 on a fast enough machine). */
@@ -85,8 +105,17 @@ export interface StepDetail {
   realTimeFactor: number;
 }
 
-/** How the playing source is doing: a file's playback state, or the microphone's delay. */
+/**
+ * How the playing source is doing: a file's playback state, or the microphone's delay
+ * (`latency`, made up of `lookahead`, `captureBuffer` and compute).
+ */
 export type StatusDetail = ({ source: 'file' } & FileSessionStatus) | ({ source: 'mic'; device: string } & MicStatus);
+
+/**
+ * How audio the page hands over live is doing (the `live` event, once per policy step): an
+ * attached track's or node's delay, or pushed audio's media time and delay.
+ */
+export type LiveStatusDetail = ({ source: 'attach'; device: string } & CaptureStatus) | ({ source: 'push' } & PushStatus);
 
 /** Events a face fires (on the element, or on the FacePlayer of `createFace`). */
 export interface FaceEventMap {
@@ -96,9 +125,15 @@ export interface FaceEventMap {
   frame: CustomEvent<FrameDetail>;
   step: CustomEvent<StepDetail>;
   status: CustomEvent<StatusDetail>;
+  live: CustomEvent<LiveStatusDetail>;
   error: CustomEvent<ErrorDetail>;
   end: CustomEvent<EndDetail>;
 }
 
 /** Audio handed over already decoded. */
 export type AudioInput = AudioBuffer | { sampleRate: number; channels: Float32Array[] } | { sampleRate: number; samples: Float32Array };
+
+/** A mono PCM chunk for `push()`: Float32Array samples in ±1, or Int16Array 16-bit PCM. */
+export type { PcmChunk } from '../audio/pcm';
+/** What `attach()` takes, and its options. */
+export type { AttachOptions, AttachSource } from './attach-session';

@@ -1,5 +1,6 @@
 import * as THREE from 'three';
-import { checkAudioSize, checkSamples, decodeAudioFile, MAX_AUDIO_BYTES } from '../audio/decode';
+import { checkAudioSize, checkSamples, decodeAudioFile, MAX_AUDIO_BYTES, MAX_AUDIO_SECONDS } from '../audio/decode';
+import { checkSampleRate, pcmToFloat32, type PcmChunk } from '../audio/pcm';
 import type { DecodedAudio } from '../audio/wav';
 import { FacePolicyError, toFacePolicyError, type FacePolicyErrorCode } from '../core/errors';
 import { supportedSteps, type Manifest } from '../core/manifest';
@@ -12,16 +13,22 @@ import { exportAnimationGltf, exportTemplateOf, type GltfExportInput } from '../
 import { recordWebM } from '../export/webm-recorder';
 import { defaultAssetsBase } from './assets';
 import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from './animation-record';
+import { AudioKeeper } from './audio-keeper';
+import { AttachSession, checkAttachSource, type AttachOptions, type AttachSource } from './attach-session';
+import { CaptureSession, DEFAULT_COMPUTE_ALLOWANCE_S } from './capture-session';
 import type { AudioInput, EndDetail, FaceEventMap, FaceOptions } from './events';
 import { FileSession } from './file-session';
 import { loadGoldenStream } from './golden';
 import type { FramesEvent, InferenceClient } from './inference-client';
 import { MicSession } from './mic-session';
+import { PushSession } from './push-session';
+import { RestEase } from './rest-ease';
 import type { LoadedModel, LoadProgress } from './model-loader';
 import { ReplaySession } from './replay';
 import { SharedModel } from './shared-model';
 
-type Session = FileSession | MicSession;
+/** What can play: a file, or live audio (the microphone, an attached source, pushed chunks). */
+type Session = FileSession | CaptureSession | PushSession;
 
 /** A template parses in well under a second; far longer means its texture transcoder never started. */
 const TEMPLATE_TIMEOUT_S = 20;
@@ -56,8 +63,10 @@ export class FacePlayer extends EventTarget {
   /** A recorded animation played again for the video recorder (no inference). */
   private replay?: ReplaySession;
   private recording?: AnimationRecord;
-  /** Microphone audio of the current recording, batch by batch. */
-  private micAudio: Float32Array[] = [];
+  /** Live audio (microphone, attached, pushed) of the current recording, batch by batch. */
+  private liveAudio?: AudioKeeper;
+  /** The face settling to rest after an interrupt or the end of pushed audio. */
+  private ease?: RestEase;
   private lastWeights?: Float32Array;
   private stalls = 0;
   /** Model frames received but not yet shown (fired as `frame` when their time comes). */
@@ -138,9 +147,35 @@ export class FacePlayer extends EventTarget {
     return this.arkit?.names ?? [];
   }
 
-  /** Playing a file or the microphone. */
-  get playing(): 'file' | 'mic' | null {
-    return this.session instanceof FileSession ? 'file' : this.session instanceof MicSession ? 'mic' : null;
+  /** What plays: a file, the microphone, an attached source or pushed chunks. */
+  get playing(): 'file' | 'mic' | 'attach' | 'push' | null {
+    const s = this.session;
+    return s instanceof FileSession ? 'file' : s instanceof MicSession ? 'mic' : s instanceof AttachSession ? 'attach' : s instanceof PushSession ? 'push' : null;
+  }
+
+  /**
+   * Seconds the face shows a sound after the audio it was given carries it, for what plays now:
+   * the microphone's or an attached source's measured delay (capture buffering + look-ahead +
+   * compute; it changes only when this machine falls behind, each change is in a `status` / `live`
+   * event), pushed audio's fixed `pushDelay`, and 0 for files (played in sync with their sound).
+   */
+  get inputDelay(): number {
+    const s = this.session;
+    return s instanceof CaptureSession || s instanceof PushSession ? s.latency : 0;
+  }
+
+  /**
+   * Seconds a page delays its own playback of pushed audio by, from the first chunk of an
+   * utterance, to be in sync with the face: the model's look-ahead + `computeAllowance`.
+   */
+  get pushDelay(): number | undefined {
+    const l = this.lookahead;
+    return l && l.seconds + (this.options.computeAllowance ?? DEFAULT_COMPUTE_ALLOWANCE_S);
+  }
+
+  /** Whether the next load may fetch a model folder from another origin (the element's `allow-cross-origin`). */
+  setAllowCrossOrigin(allow: boolean): void {
+    this.options.allowCrossOrigin = allow;
   }
 
   /** @internal The loaded template (its scene, driven mesh, rest pose and morph targets). */
@@ -195,10 +230,11 @@ export class FacePlayer extends EventTarget {
       this.unlisten = client.addListener({
         frames: (e) => this.onFrames(e),
         done: (e) => {
-          if (!(this.session instanceof FileSession) || e.stream !== this.session.streamId) return;
+          const s = this.session;
+          if (!(s instanceof FileSession || s instanceof PushSession) || e.stream !== s.streamId) return;
           if (e.clampedActions > 0) console.warn(`${e.clampedActions} actions were outside the inverse's domain`);
           this.sessionDone = true;
-          this.session.onDone();
+          s.onDone();
           if (this.finishing) this.endSession('ended');
         },
         backend: (info) => this.fire('backend', info),
@@ -211,7 +247,7 @@ export class FacePlayer extends EventTarget {
         },
       });
       this.fire('backend', client.info!);
-      this.fire('ready', { backend: client.info!, model: m.name, vertexCount: m.vertex_count, fps: m.fps });
+      this.fire('ready', { backend: client.info!, model: m.name, vertexCount: m.vertex_count, fps: m.fps, lookahead: this.lookahead!.seconds, pushDelay: this.pushDelay! });
     } catch (e) {
       if (this.disposed || this.shared !== shared) return; // nobody waits for this load any more
       this.releaseModel();
@@ -245,7 +281,7 @@ export class FacePlayer extends EventTarget {
     const maxBytes = this.options.maxAudioBytes ?? MAX_AUDIO_BYTES;
     try {
       checkAudioSize(file.size, name, maxBytes); // before a byte is read
-      audio = await decodeAudioFile(await file.arrayBuffer(), name, new OfflineAudioContext(1, 1, 48000), maxBytes);
+      audio = await decodeAudioFile(await file.arrayBuffer(), name, new OfflineAudioContext(1, 1, 48000), maxBytes, this.options.maxAudioSeconds ?? MAX_AUDIO_SECONDS);
     } catch (e) {
       if (request !== this.playRequest) return;
       throw this.fail(e, 'audio-corrupt', `${name} could not be played`);
@@ -324,23 +360,138 @@ export class FacePlayer extends EventTarget {
     this.stop();
     const m = this.model!.manifest;
     // The captured audio is joined into the recording when the microphone stops.
-    const batches: Float32Array[] = [];
     const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
-    const maxSamples = seconds * m.sample_rate;
-    let kept = 0;
+    const keeper = new AudioKeeper(seconds * m.sample_rate);
     try {
       const s: MicSession = await MicSession.start(this.client!, m, this.rest!, this.ddimSteps, (st) => {
         if (this.session === s) this.fire('status', { source: 'mic', device: s.deviceLabel, ...st });
-      }, (samples) => {
-        if (kept < maxSamples) { batches.push(samples.slice()); kept += samples.length; }
-      });
+      }, keeper.add);
       if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
-      this.beginRecording({ sampleRate: m.sample_rate, channels: [], description: 'microphone' }, 'microphone', seconds);
-      this.micAudio = batches;
+      this.beginLiveRecording('microphone', seconds, keeper);
       this.setSession(s);
     } catch (e) {
       throw this.fail(e, 'mic-failed', 'The microphone could not be started');
     }
+  }
+
+  /**
+   * Drives the face from audio the page already has, until stop() or another play request: a
+   * MediaStream or MediaStreamTrack (a WebRTC call's remote track, a voice agent's stream) or an
+   * AudioNode of the page's own AudioContext. The audio is captured, not played (`monitor: true`
+   * plays it too); the face lags it by `inputDelay` (the page can delay its playback by as much).
+   * Stops whatever played before. A track that ends ends the session (`end`, reason "ended").
+   */
+  async attach(source: AttachSource, opts: AttachOptions = {}): Promise<void> {
+    let checked: AttachSource;
+    try {
+      checked = checkAttachSource(source);
+    } catch (e) {
+      throw this.fail(e, 'audio-unsupported', 'attach()');
+    }
+    await this.loaded();
+    const request = ++this.playRequest;
+    this.stop();
+    const m = this.model!.manifest;
+    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
+    const keeper = new AudioKeeper(seconds * m.sample_rate);
+    try {
+      const s: AttachSession = await AttachSession.start(checked, this.client!, m, this.rest!, this.ddimSteps, {
+        monitor: opts.monitor, computeAllowance: opts.computeAllowance ?? this.options.computeAllowance,
+        onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'attach', device: s.sourceLabel, ...st }); },
+        onAudio: keeper.add,
+        onEnded: () => { if (this.session === s) this.endSession('ended'); },
+      });
+      if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
+      this.beginLiveRecording(s.sourceLabel || 'attached audio', seconds, keeper);
+      this.setSession(s);
+    } catch (e) {
+      throw this.fail(e, 'audio-unsupported', 'The audio could not be attached');
+    }
+  }
+
+  /**
+   * Animates PCM audio as it arrives (a voice agent's stream, a WebSocket): mono chunks of any
+   * length, a Float32Array in ±1 or an Int16Array, at `sampleRate` Hz (fixed within an
+   * utterance). The face's clock is the pushed audio: frame n is sample n * sampleRate / fps of
+   * the utterance, shown `pushDelay` seconds after the first chunk arrived, so a page that starts
+   * playing the utterance that much after its first chunk is in sync. The first chunk of an
+   * utterance stops whatever played before; `end()` completes the utterance, `interrupt()` cuts it.
+   */
+  push(chunk: PcmChunk, sampleRate: number): void {
+    const current = this.session instanceof PushSession && !this.session.isEnded ? this.session : undefined;
+    const where = current?.nextChunkName ?? 'push() chunk 1';
+    let samples: Float32Array;
+    try {
+      if (!this.client) throw new FacePolicyError('model-load-failed', `${where}: the face has no model yet; await face.loaded() before pushing audio.`);
+      const rate = checkSampleRate(sampleRate, where);
+      samples = pcmToFloat32(chunk, rate, where);
+      const s = current ?? this.startPush();
+      s.push(samples, rate, samples !== chunk);
+    } catch (e) {
+      throw this.fail(e, 'audio-unsupported', where);
+    }
+  }
+
+  /** A new utterance of pushed audio (the last request wins: what played is stopped). */
+  private startPush(): PushSession {
+    ++this.playRequest;
+    this.stop();
+    const m = this.model!.manifest;
+    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
+    const keeper = new AudioKeeper(seconds * m.sample_rate);
+    const s: PushSession = new PushSession(this.client!, m, this.rest!, this.ddimSteps, {
+      latency: this.pushDelay!,
+      onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'push', ...st }); },
+      onAudio: keeper.add,
+      onFinished: () => {
+        if (this.session !== s) return;
+        this.easeToRest();
+        this.endSession('ended');
+      },
+    });
+    this.beginLiveRecording('pushed audio', seconds, keeper);
+    this.setSession(s);
+    return s;
+  }
+
+  /**
+   * The pushed utterance is complete: the face shows the frames of everything it was given, then
+   * eases to rest and fires `end` (reason "ended"). Without pushed audio playing, nothing happens.
+   */
+  end(): void {
+    if (this.session instanceof PushSession) this.session.end();
+  }
+
+  /**
+   * Stops the current utterance at once: the face eases to rest (within EASE_SECONDS, 0.12 s, of
+   * the call on its clock) and nothing of what was said so far is shown after it (its worker
+   * stream is stopped; frames still on their way carry its stream id and are dropped). Pushed
+   * audio and files end (`end`, reason "interrupted"; the next push() starts a new utterance);
+   * the microphone and an attached source keep listening, and their next sound animates at once
+   * from the neutral face. Safe to call at any time, as often as needed.
+   */
+  interrupt(): void {
+    ++this.playRequest; // a file still decoding, or a microphone still opening, is dropped too
+    if (this.replay) this.endReplay();
+    const s = this.session;
+    if (!s) return;
+    this.easeToRest();
+    if (s instanceof CaptureSession) {
+      s.restart();
+      // A new utterance: its frames count from 1 again, in a new recording.
+      const rec = this.recording;
+      this.beginLiveRecording(rec?.source ?? 'live audio', this.options.recordSeconds ?? MIC_RECORD_SECONDS, this.liveAudio);
+      this.setSession(s);
+    } else {
+      this.endSession('interrupted');
+    }
+  }
+
+  /** The face eases from what is on screen now to rest, on the face's (page) clock. */
+  private easeToRest(): void {
+    if (!this.rest) return;
+    this.ease = new RestEase(this.renderer.currentVertices(), this.rest, performance.now() / 1000);
+    this.renderer.animating = true;
   }
 
   /** Stops what is playing (fires `end` with reason "stopped"). */
@@ -380,9 +531,12 @@ export class FacePlayer extends EventTarget {
 
   /** @internal The face due now and the clock it is due on (seconds of the file heard; page seconds otherwise). */
   now(): { time: number; vertices: Float32Array } | undefined {
+    const t = performance.now() / 1000;
+    const eased = this.ease?.sample(t);
+    if (eased) return { time: t, vertices: eased };
     const s = this.replay ?? this.session;
     if (!s) return undefined;
-    return { time: s instanceof MicSession ? performance.now() / 1000 : s.playbackTime, vertices: s.sample() };
+    return { time: s instanceof FileSession || s instanceof ReplaySession ? s.playbackTime : s.clock(), vertices: s.sample() };
   }
 
   /** @internal Runs the model's golden streaming case on the backend in use (a self-test of this browser). */
@@ -403,8 +557,15 @@ export class FacePlayer extends EventTarget {
 
   private beginRecording(audio: DecodedAudio, source: string, maxSeconds = this.options.recordSeconds ?? DEFAULT_RECORD_SECONDS): void {
     this.recording = new AnimationRecord({ fps: this.model!.manifest.fps, rest: this.rest!, audio, source, maxSeconds });
-    this.micAudio = [];
+    this.liveAudio = undefined;
     this.arkitMs.length = 0;
+  }
+
+  /** A recording of live audio: its sound is what `keeper` kept, joined in when the session ends. */
+  private beginLiveRecording(source: string, seconds: number, keeper?: AudioKeeper): void {
+    keeper?.reset();
+    this.beginRecording({ sampleRate: this.model!.manifest.sample_rate, channels: [], description: source }, source, seconds);
+    this.liveAudio = keeper;
   }
 
   private requireRecording(): AnimationRecord {
@@ -502,17 +663,14 @@ export class FacePlayer extends EventTarget {
     this.session = undefined;
     this.finishing = false;
     this.pending.clear();
-    this.renderer.animating = false;
+    this.renderer.animating = this.ease !== undefined; // an ease to rest still draws
     void s.stop();
     this.client?.stop(s.streamId); // an ended file session leaves a still-running stream to us
-    if (s instanceof MicSession && this.recording?.audio) {
-      const all = new Float32Array(this.micAudio.reduce((n, b) => n + b.length, 0));
-      let o = 0;
-      for (const b of this.micAudio) { all.set(b, o); o += b.length; }
-      this.recording.audio.channels = [all];
-      this.micAudio = [];
+    if (this.liveAudio && this.recording?.audio) {
+      this.recording.audio.channels = [this.liveAudio.joined()];
+      this.liveAudio = undefined;
     }
-    if (this.rest) this.renderer.setVertices(this.rest);
+    if (this.rest && !this.ease) this.renderer.setVertices(this.rest);
     this.fire('end', { reason, frames: this.recording?.frameCount ?? 0, stalls: this.stalls });
   }
 
@@ -536,13 +694,22 @@ export class FacePlayer extends EventTarget {
 
   /** Draws the current display frame and fires `frame` for every model frame now due. */
   private drawFrame(): void {
+    if (this.ease && !this.ease.sample(performance.now() / 1000)) {
+      this.ease = undefined; // at rest
+      if (!this.session && !this.replay) {
+        this.renderer.animating = false;
+        if (this.rest) this.renderer.setVertices(this.rest);
+        this.onDraw?.(this.rest!);
+        return;
+      }
+    }
     const now = this.finishing ? undefined : this.now();
     if (!now) return;
     this.renderer.setVertices(now.vertices);
     this.onDraw?.(now.vertices);
     const s = this.session;
     if (!s || this.replay) return;
-    const clock = s instanceof FileSession ? s.audibleTime() : performance.now() / 1000;
+    const clock = s instanceof FileSession ? s.audibleTime() : s.clock();
     this.emitFrames(Math.floor(s.timeline.position(clock)));
   }
 
