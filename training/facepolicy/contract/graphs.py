@@ -10,22 +10,21 @@ OPSET = 17
 
 def graph_specs(cfg) -> dict:
     """Tensor names, shapes ('batch' = dynamic) and dtypes of the three graphs."""
-    f32, i64 = "float32", "int64"
-    audio_features = {"name": "audio_features", "shape": ["batch", cfg.horizon, cfg.audio_dim], "dtype": f32}
-    observation = {"name": "observation", "shape": ["batch", cfg.horizon, cfg.obs_dim], "dtype": f32}
-    actions = ["batch", cfg.horizon, cfg.action_channels]
+    def tensor(name, *shape, dtype="float32"):
+        return {"name": name, "shape": ["batch", *shape], "dtype": dtype}
+
+    features = tensor("audio_features", cfg.horizon, cfg.audio_dim)
+    observation = tensor("observation", cfg.horizon, cfg.obs_dim)
     return {
-        "audio_encoder": {"file": "audio_encoder.onnx",
-                          "inputs": [{"name": "audio", "shape": ["batch", cfg.audio_window], "dtype": f32}],
-                          "outputs": [audio_features]},
+        "audio_encoder": {"file": "audio_encoder.onnx", "inputs": [tensor("audio", cfg.audio_window)],
+                          "outputs": [features]},
         "perception": {"file": "perception.onnx",
-                       "inputs": [{"name": "states", "shape": ["batch", cfg.n_obs, cfg.vertex_count, 3], "dtype": f32},
-                                  audio_features],
+                       "inputs": [tensor("states", cfg.n_obs, cfg.vertex_count, 3), features],
                        "outputs": [observation]},
         "denoiser": {"file": "denoiser.onnx",
-                     "inputs": [{"name": "noisy_actions", "shape": actions, "dtype": f32},
-                                {"name": "timestep", "shape": ["batch"], "dtype": i64}, observation],
-                     "outputs": [{"name": "noise", "shape": actions, "dtype": f32}]},
+                     "inputs": [tensor("noisy_actions", cfg.horizon, cfg.action_channels),
+                                tensor("timestep", dtype="int64"), observation],
+                     "outputs": [tensor("noise", cfg.horizon, cfg.action_channels)]},
     }
 
 

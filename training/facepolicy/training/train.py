@@ -1,15 +1,11 @@
 """`facepolicy train`: train a 3DFacePolicy model, in one readable script.
 
     facepolicy train --data data/corpus-default --out runs/default --minutes 50
+    torchrun --nproc_per_node 2 -m facepolicy.cli train ...   (DistributedDataParallel: NCCL on GPUs, gloo on CPU)
 
-AdamW with cosine decay lr -> lr_min after a short warmup, EMA weights (exported), resumable
-checkpoints (runs/<name>/last.pt; `--resume` continues it), a metrics log (metrics.jsonl), a
-loss-curve plot (loss.png), seeds. A non-finite loss stops the run and keeps the last good
-checkpoint. A GPU is used when there is one. Multi-GPU / multi-process:
-
-    torchrun --nproc_per_node 2 -m facepolicy.cli train ...   (DistributedDataParallel;
-                                                               NCCL on GPUs, gloo on CPU)
-"""
+AdamW with cosine decay after a short warmup, EMA weights (exported), resumable checkpoints
+(<out>/last.pt), metrics.jsonl and loss.png. A non-finite loss stops the run, keeping the last good
+checkpoint."""
 from __future__ import annotations
 
 import json
