@@ -22,10 +22,9 @@ const isolation = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-E
 
 export default defineConfig({
   plugins: [facepolicyRuntimeFiles()],
-  // The inference worker loads onnxruntime-web's WASM or WebGPU build on demand: an ES module worker.
+  // Keeps onnxruntime-web's WASM and WebGPU builds chunks of their own, loaded on demand (the default
+  // 'iife' inlines both into the worker).
   worker: { format: 'es' },
-  // The dev server's dependency pre-bundling would move the library away from its worker file.
-  optimizeDeps: { exclude: ['facepolicy'] },
   server: { headers: isolation },
   preview: { headers: isolation },
 });
