@@ -14,8 +14,19 @@ export const BENCH_FIXTURES = resolve(OUT, 'fixtures');
 export const manifest = validateManifest(manifestJson(), 'manifest.json'); // contract v2's names, whichever version
 /** Seconds of animation one policy step makes (N_act frames). */
 export const stepSeconds = manifest.windows.n_act / manifest.fps;
-/** The DDIM step counts the issue asks for, plus the manifest's default. */
-export const STEP_COUNTS = [...new Set([2, 4, 8, manifest.scheduler.ddim_steps])].sort((a, b) => a - b);
+/**
+ * The DDIM step counts the issue asks for, plus the manifest's default; BENCH_STEP_COUNTS
+ * ("1,2", or "default") measures fewer.
+ */
+export const STEP_COUNTS = listFromEnv('BENCH_STEP_COUNTS', [2, 4, 8, manifest.scheduler.ddim_steps], { default: manifest.scheduler.ddim_steps });
+
+/** A comma-separated list of positive integers from the environment, or the fallback. */
+export function listFromEnv(name: string, fallback: number[], words: Record<string, number> = {}): number[] {
+  const raw = process.env[name];
+  const list = raw === undefined || raw.trim() === '' ? fallback : raw.split(',').map((x) => words[x.trim()] ?? Number(x));
+  if (list.some((x) => !Number.isInteger(x) || x < 1)) throw new Error(`${name} must be a comma-separated list of positive integers${Object.keys(words).length ? ` or ${Object.keys(words).join(', ')}` : ''}, not "${raw}"`);
+  return [...new Set(list)].sort((a, b) => a - b);
+}
 
 export interface Stats { n: number; p50: number; p95: number; min: number; max: number; mean: number }
 

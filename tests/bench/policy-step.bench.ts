@@ -2,9 +2,11 @@ import { existsSync, readdirSync, readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { test, type BrowserContext, type Page } from '@playwright/test';
 import { chromiumArgs } from '../../playwright.config';
-import { waitReady } from '../e2e/helpers';
+import { fixture, readPcm16, waitReady } from '../e2e/helpers';
+import { GRAPH_NAMES, validateManifest, type GraphName, type Manifest } from '../../src/core/manifest';
+import { OrtGraphs } from '../../workers/ort-graphs';
 import {
-  BENCH_FIXTURES, budget, f, instrument, manifest, nativeBenchmark, readSections, ROOT, stats, stepSeconds, STEP_COUNTS,
+  BENCH_FIXTURES, budget, f, instrument, listFromEnv, manifest, MODEL_DIR, nativeBenchmark, readSections, ROOT, stats, stepSeconds, STEP_COUNTS,
   table, writeSection, type NativeResult, type Stats,
 } from './lib';
 import { BENCH_DIST } from './playwright.bench.config';
@@ -16,7 +18,11 @@ import { stepTable, timeSteps, type WebRun } from './steps';
 
 test.use({ launchOptions: { executablePath: '/usr/bin/chromium', args: chromiumArgs } });
 
-const THREADS = [1, 2];
+/** WASM thread counts the page asks for (BENCH_THREADS="1" measures one); the worker may use fewer and says why. */
+const THREADS = listFromEnv('BENCH_THREADS', [1, 2]);
+/** The bars of the real-time issue for the parts of a step (WASM, one thread, default K). */
+const AUDIO_ENCODER_BAR_MS = 5;
+const REST_BAR_MS = 2;
 
 test('policy step on WASM, 1 and 2 threads', async ({ page }) => {
   await instrument(page);
@@ -26,12 +32,82 @@ test('policy step on WASM, 1 and 2 threads', async ({ page }) => {
     await waitReady(page, 300_000);
     const info = await page.evaluate(() => (window as any).__facepolicy.backend);
     for (const k of STEP_COUNTS) {
-      runs.push({ backend: info.backend, threads: info.threads, k, ...(await timeSteps(page, k, resolve(BENCH_FIXTURES, 'speech_x2_48k.wav'))) });
+      runs.push({ backend: info.backend, threads: info.threads, asked: threads, threadsReason: info.threadsReason, k, ...(await timeSteps(page, k, resolve(BENCH_FIXTURES, 'speech_x2_48k.wav'))) });
     }
   }
-  const verdicts = runs.filter((r) => r.k === manifest.scheduler.ddim_steps).map((r) =>
-    budget(`policy step p95 ≤ 100 ms at the default K (WASM, ${r.threads} thread${r.threads > 1 ? 's' : ''})`, `p95 ${f(r.step.p95)} ms, RTF ${f(r.rtfP95, 2)} at p95`, r.step.p95 <= 100));
+  const atDefault = runs.filter((r) => r.k === manifest.scheduler.ddim_steps);
+  const verdicts = atDefault.map((r) =>
+    budget(`policy step p95 ≤ 100 ms at the default K (WASM, ${r.asked ?? r.threads} thread${(r.asked ?? r.threads) > 1 ? 's' : ''} asked, ${r.threads} used)`, `p95 ${f(r.step.p95)} ms, RTF ${f(r.rtfP95, 2)} at p95`, r.step.p95 <= 100));
+  const one = atDefault.find((r) => r.threads === 1 && (r.asked ?? 1) === 1);
+  if (one) {
+    verdicts.push(
+      budget(`audio encoder ≤ ${AUDIO_ENCODER_BAR_MS} ms per step (WASM, 1 thread; it reads ${manifest.windows.audio_window} samples a step, ${Math.round((manifest.windows.n_act * manifest.sample_rate) / manifest.fps)} of them new)`, `p50 ${f(one.parts.audioEncoder.p50)} ms, p95 ${f(one.parts.audioEncoder.p95)} ms`, one.parts.audioEncoder.p50 <= AUDIO_ENCODER_BAR_MS),
+      budget(`the step's JavaScript and waiting between graph calls ≤ ${REST_BAR_MS} ms (WASM, 1 thread)`, `p50 ${f(one.parts.other.p50)} ms, p95 ${f(one.parts.other.p95)} ms`, one.parts.other.p50 <= REST_BAR_MS),
+    );
+  }
+  for (const r of atDefault.filter((x) => (x.asked ?? 1) > 1)) {
+    if (one) verdicts.push(budget(`${r.asked} threads asked no slower than 1 (p95, default K)`, `${f(r.step.p95)} ms against ${f(one.step.p95)} ms (${r.threads} used)`, r.step.p95 <= one.step.p95 * 1.05));
+  }
   writeSection('2-policy-step', `Policy step, headless Chromium, ${manifest.name} model (N_act ${manifest.windows.n_act} frames = ${f(stepSeconds * 1000, 0)} ms of animation per step; RTF = seconds animated per second of compute)`, [stepTable(runs), '', ...verdicts].join('\n'), runs);
+});
+
+// ---------------------------------------------------------------- graph calls per model
+
+/**
+ * The served model and the folders in BENCH_COMPARE_MODELS (comma-separated), graph by graph, on
+ * onnxruntime-web's WASM backend in this Node process (the same wasm as Chromium's, one thread),
+ * their calls interleaved so that every model meets the same load.
+ */
+test('graph calls per model, onnxruntime-web WASM in Node, 1 thread', async () => {
+  const ort = await import('onnxruntime-web');
+  ort.env.wasm.numThreads = 1;
+  const dirs = [MODEL_DIR, ...(process.env.BENCH_COMPARE_MODELS ?? '').split(',').map((d) => d.trim()).filter(Boolean).map((d) => resolve(d))];
+  const speech = readPcm16(fixture('speech_48k.wav'));
+  const models: { dir: string; m: Manifest; graphs: OrtGraphs; window: Float32Array; states: Float32Array; noisy: Float32Array; ms: Record<GraphName, number[]> }[] = [];
+  for (const dir of dirs) {
+    const m = validateManifest(JSON.parse(readFileSync(resolve(dir, 'manifest.json'), 'utf8')), resolve(dir, 'manifest.json'));
+    const bytes = (g: GraphName) => { const b = readFileSync(resolve(dir, m.graphs[g].file)); return b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength) as ArrayBuffer; };
+    const graphs = await OrtGraphs.create(ort as never, m, { audio_encoder: bytes('audio_encoder'), perception: bytes('perception'), denoiser: bytes('denoiser') }, 'wasm');
+    // Speech from the middle of the sentence, 48 kHz taken every third sample (speed does not depend on the values).
+    const window = Float32Array.from({ length: m.windows.audio_window }, (_, i) => speech.samples[(speech.samples.length >> 2) + 3 * i] ?? 0);
+    const V3 = m.vertex_count * 3;
+    const states = Float32Array.from({ length: m.windows.n_obs * V3 }, (_, i) => 0.01 * Math.sin(i));
+    const noisy = Float32Array.from({ length: m.windows.horizon * V3 }, (_, i) => Math.sin(i * 0.7));
+    models.push({ dir, m, graphs, window, states, noisy, ms: { audio_encoder: [], perception: [], denoiser: [] } });
+  }
+  const REPEAT = 40, SKIP_FIRST = 3;
+  for (let r = 0; r < REPEAT + SKIP_FIRST; r++) {
+    for (const x of models) {
+      const t0 = performance.now();
+      const feats = await x.graphs.encodeAudio(x.window);
+      const t1 = performance.now();
+      const obs = await x.graphs.observe(x.states, feats);
+      const t2 = performance.now();
+      await x.graphs.predictNoise(x.noisy, x.m.scheduler.train_timesteps - 1, obs);
+      const t3 = performance.now();
+      if (r >= SKIP_FIRST) { x.ms.audio_encoder.push(t1 - t0); x.ms.perception.push(t2 - t1); x.ms.denoiser.push(t3 - t2); }
+    }
+  }
+  for (const x of models) await x.graphs.release();
+  const rows = models.map((x) => {
+    const st = Object.fromEntries(GRAPH_NAMES.map((g) => [g, stats(x.ms[g])])) as Record<GraphName, Stats>;
+    const k = x.m.scheduler.ddim_steps;
+    const fresh = Math.round((x.m.windows.n_act * x.m.sample_rate) / x.m.fps);
+    return {
+      model: x.m.name, encoder: String((x.m as { config?: { audio_encoder?: string } }).config?.audio_encoder ?? '?'), window: x.m.windows.audio_window, fresh, k, st,
+      graphsPerStep: st.audio_encoder.p50 + st.perception.p50 + k * st.denoiser.p50,
+    };
+  });
+  const text = [
+    `onnxruntime-web ${JSON.parse(readFileSync(resolve(ROOT, 'node_modules/onnxruntime-web/package.json'), 'utf8')).version}, WASM, 1 thread, in Node; ${REPEAT} interleaved calls of each graph per model (the first ${SKIP_FIRST} left out). ms.`,
+    '',
+    table(['model', 'audio encoder', 'samples read a step (new)', 'audio enc. p50 (p95, min)', 'perception p50 (p95)', 'denoiser call p50 (p95)', 'K', 'graphs per step p50'],
+      rows.map((r) => [r.model, r.encoder, `${r.window} (${r.fresh}, ${f((100 * r.fresh) / r.window, 0)} %)`, `${f(r.st.audio_encoder.p50)} (${f(r.st.audio_encoder.p95)}, ${f(r.st.audio_encoder.min)})`,
+        `${f(r.st.perception.p50)} (${f(r.st.perception.p95)})`, `${f(r.st.denoiser.p50)} (${f(r.st.denoiser.p95)})`, r.k, f(r.graphsPerStep)])),
+    '',
+    ...rows.map((r) => budget(`${r.model}: audio encoder ≤ ${AUDIO_ENCODER_BAR_MS} ms per step (WASM, 1 thread, Node)`, `p50 ${f(r.st.audio_encoder.p50)} ms, p95 ${f(r.st.audio_encoder.p95)} ms`, r.st.audio_encoder.p50 <= AUDIO_ENCODER_BAR_MS)),
+  ].join('\n');
+  writeSection('2b-graphs-per-model', 'Graph calls per model (onnxruntime-web WASM in Node, 1 thread)', text, rows);
 });
 
 // ---------------------------------------------------------------- native, FLOPs, MatMul ceiling

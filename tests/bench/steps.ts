@@ -6,7 +6,8 @@ const SKIP = 2; // the first steps include ramp-up (first-run allocations)
 
 /** One backend / thread count / K: whole steps and their parts (ms), as the worker times them. */
 export interface WebRun {
-  backend: string; threads: number; k: number; adapter?: string;
+  /** threads: what the worker runs with; asked: what the page asked for (?threads=); reason: the worker's why. */
+  backend: string; threads: number; k: number; adapter?: string; asked?: number; threadsReason?: string;
   step: Stats; rtfP50: number; rtfP95: number;
   parts: { audioEncoder: Stats; perception: Stats; denoiser: Stats; denoiserCall: Stats; other: Stats };
 }
@@ -36,12 +37,16 @@ export async function timeSteps(page: Page, k: number, file: string): Promise<Om
 
 export function stepTable(runs: WebRun[]): string {
   const def = manifest.scheduler.ddim_steps;
-  return table(
-    ['backend', 'threads', 'K', 'steps', 'step p50 ms', 'step p95 ms', 'audio enc. p50', 'perception p50', `denoiser ×K p50 (per call)`, 'rest: noise, DDIM, inverse + acc. p50', 'RTF at p50', 'RTF at p95'],
-    runs.map((r) => [
-      r.backend, r.threads, r.k === def ? `${r.k} (default)` : r.k, r.step.n, f(r.step.p50), f(r.step.p95), f(r.parts.audioEncoder.p50), f(r.parts.perception.p50),
-      `${f(r.parts.denoiser.p50)} (${f(r.parts.denoiserCall.p50)})`, f(r.parts.other.p50), f(r.rtfP50, 2), f(r.rtfP95, 2),
-    ]),
-  );
+  const reasons = [...new Set(runs.map((r) => r.threadsReason).filter((x): x is string => !!x))];
+  return [
+    table(
+      ['backend', 'threads asked → used', 'K', 'steps', 'step p50 ms', 'step p95 ms', 'audio enc. p50 (p95)', 'perception p50', `denoiser ×K p50 (per call)`, 'rest: JS and waiting p50 (p95)', 'RTF at p50', 'RTF at p95'],
+      runs.map((r) => [
+        r.backend, `${r.asked ?? '?'} → ${r.threads}${r.threadsReason ? ` [${reasons.indexOf(r.threadsReason) + 1}]` : ''}`, r.k === def ? `${r.k} (default)` : r.k, r.step.n, f(r.step.p50), f(r.step.p95),
+        `${f(r.parts.audioEncoder.p50)} (${f(r.parts.audioEncoder.p95)})`, f(r.parts.perception.p50),
+        `${f(r.parts.denoiser.p50)} (${f(r.parts.denoiserCall.p50)})`, `${f(r.parts.other.p50)} (${f(r.parts.other.p95)})`, f(r.rtfP50, 2), f(r.rtfP95, 2),
+      ]),
+    ),
+    ...(reasons.length ? ['', ...reasons.map((x, i) => `[${i + 1}] ${x}`)] : []),
+  ].join('\n');
 }
-
