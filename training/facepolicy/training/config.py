@@ -3,7 +3,9 @@ report and the tests all build a TrainConfig and pass it to training.train.train
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 
 
 @dataclass
@@ -70,8 +72,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def from_args(args: argparse.Namespace) -> TrainConfig:
-    import json
-    from pathlib import Path
-
     model = json.loads(Path(args.config).read_text()) if args.config else {}
     return TrainConfig(model=model, **{f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "model"})

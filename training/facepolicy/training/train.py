@@ -221,6 +221,7 @@ def train(ds, tc: TrainConfig) -> int:
     last_val = None  # the latest validation losses, for the training info
     if main_process and val_batches and step == 0:
         log({"kind": "val", "step": 0, **validate(ema)})
+
     def finished() -> bool:
         done = torch.tensor([trained_s >= budget_s if budget_s else step >= total_steps], dtype=torch.int32)
         if ddp:  # rank 0's clock decides for everyone, or the ranks would disagree and hang
@@ -287,7 +288,6 @@ def train(ds, tc: TrainConfig) -> int:
                 break
             t_last = time.time()  # validation and checkpoint time is not training time
     except NonFiniteLoss as exc:
-        stop.set()
         print(f"\nstopping: {exc}; the last good checkpoint is {last if last.exists() else '(none yet)'}")
         return 1
     finally:
