@@ -1,7 +1,9 @@
 import { expect, test } from '@playwright/test';
-import type { Server } from 'node:http';
+import { createReadStream, existsSync, statSync } from 'node:fs';
+import { createServer, type Server } from 'node:http';
+import { resolve, sep } from 'node:path';
 import { chromiumArgs } from '../../playwright.config';
-import { fakeDevice, manifestJson } from './helpers';
+import { fakeDevice, manifestJson, MODEL_DIR } from './helpers';
 import { openFace, startLibraryServer } from './live-page';
 
 // Audio the page already has drives the face: PCM chunks pushed as they arrive (a voice agent's
@@ -26,15 +28,7 @@ test('push() of a speech file in 20 ms Int16 chunks at 48 kHz animates it, frame
   await openFace(page, base);
   const r = await page.evaluate(async (lip) => {
     const face = (window as any).face;
-    // The sentence's 16-bit samples, straight from the WAV's data chunk.
-    const bytes = await (await fetch('/fixtures/speech_48k.wav')).arrayBuffer();
-    const view = new DataView(bytes);
-    let o = 12, pcm = new Int16Array(0);
-    while (o + 8 <= bytes.byteLength) {
-      const id = String.fromCharCode(...new Uint8Array(bytes, o, 4)), size = view.getUint32(o + 4, true);
-      if (id === 'data') { pcm = new Int16Array(bytes.slice(o + 8, o + 8 + size)); break; }
-      o += 8 + size + (size & 1);
-    }
+    const pcm: Int16Array = await (window as any).loadPcm('/fixtures/speech_48k.wav');
     const rate = 48000, chunk = rate / 50;
     /** Every frame event of one run: index, page time it fired, lip positions. */
     const run = async (play: () => Promise<number>) => {
@@ -98,4 +92,204 @@ test('push() of a speech file in 20 ms Int16 chunks at 48 kHz animates it, frame
   // the first chunk (late is possible on a busy machine; early would be out of sync).
   const early = r.pushed.frames.filter((f) => f.at < r.pushed.t0 + r.info.pushDelay + f.index / m.fps - 0.02);
   expect(early.map((f) => f.index)).toEqual([]);
+});
+
+test('a WebRTC track (a call looped back in the page) drives the face through attach(); stop() lets go of it', async ({ page }) => {
+  test.setTimeout(150_000);
+  await openFace(page, base);
+  const r = await page.evaluate(async (lip) => {
+    const w = window as any;
+    const face = w.face;
+    const contextsBefore = w.live.contexts;
+    // The sender: the (fake) microphone. The receiver: a second peer connection in the same page.
+    const mic = await navigator.mediaDevices.getUserMedia({ audio: true });
+    const a = new RTCPeerConnection(), b = new RTCPeerConnection();
+    a.onicecandidate = (e) => { if (e.candidate) void b.addIceCandidate(e.candidate); };
+    b.onicecandidate = (e) => { if (e.candidate) void a.addIceCandidate(e.candidate); };
+    const remote = new Promise<MediaStreamTrack>((ok) => { b.ontrack = (e) => ok(e.track); });
+    a.addTrack(mic.getAudioTracks()[0], mic);
+    await a.setLocalDescription(await a.createOffer());
+    await b.setRemoteDescription(a.localDescription!);
+    await b.setLocalDescription(await b.createAnswer());
+    await a.setRemoteDescription(b.localDescription!);
+    const track = await remote;
+    // As a call page does: the remote audio plays through an <audio> element of its own (muted
+    // here: a test makes no sound). The face only listens.
+    const audio = document.createElement('audio');
+    audio.muted = true;
+    audio.srcObject = new MediaStream([track]);
+    await audio.play().catch(() => {});
+
+    let frames = 0, motion = 0;
+    let first: Float32Array | null = null;
+    const live: any[] = [];
+    face.addEventListener('frame', (e: any) => {
+      frames++;
+      const v = e.detail.vertices;
+      first ??= v.slice();
+      for (const i of lip) motion = Math.max(motion, Math.hypot(v[3 * i] - first![3 * i], v[3 * i + 1] - first![3 * i + 1], v[3 * i + 2] - first![3 * i + 2]));
+    });
+    face.addEventListener('live', (e: any) => live.push(e.detail));
+    await face.attach(track);
+    const playing = face.playing;
+    const contextsWhile = w.live.contexts;
+    await new Promise<void>((ok, fail) => {
+      const t0 = performance.now();
+      const t = setInterval(() => {
+        if (frames >= 120) { clearInterval(t); ok(); }
+        else if (performance.now() - t0 > 90_000) { clearInterval(t); fail(new Error(`only ${frames} frames in 90 s (connection ${b.connectionState})`)); }
+      }, 50);
+    });
+    const inputDelay = face.inputDelay;
+    const ended = new Promise<any>((ok) => face.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
+    face.stop();
+    const end = await ended;
+    const framesAtStop = frames;
+    await new Promise((ok) => setTimeout(ok, 1000));
+    const result = {
+      playing, frames, framesAfterStop: frames - framesAtStop, motion, end, inputDelay, last: live.at(-1), lookahead: face.lookahead.seconds,
+      contextsBefore, contextsWhile, contextsAfter: w.live.contexts, trackState: track.readyState, errors: w.live.errors,
+    };
+    a.close(); b.close(); mic.getTracks().forEach((t) => t.stop());
+    return result;
+  }, lip);
+  console.log(`WebRTC: ${r.frames} frames, lip motion ${(r.motion * 1000).toFixed(2)} mm, delay ${r.inputDelay.toFixed(3)} s, last live ${JSON.stringify(r.last)}`);
+  expect(r.errors).toEqual([]);
+  expect(r.playing).toBe('attach');
+  expect(r.motion).toBeGreaterThan(0.5e-3); // half a millimetre or more of lip motion: it follows the speech
+  // The delay reported is made of the look-ahead, the capture's buffering and this machine's compute.
+  expect(r.last.source).toBe('attach');
+  expect(r.inputDelay).toBe(r.last.latency);
+  expect(r.last.lookahead).toBeCloseTo(r.lookahead, 6);
+  expect(r.last.captureBuffer).toBeGreaterThan(0);
+  expect(r.inputDelay).toBeGreaterThanOrEqual(r.last.lookahead + r.last.captureBuffer);
+  // How far behind it runs depends on the machine's load (the latency benchmark measures it);
+  // here only a pipeline that keeps falling behind is caught.
+  expect(r.inputDelay).toBeLessThan(10);
+  expect(r.end.reason).toBe('stopped');
+  expect(r.framesAfterStop).toBeLessThanOrEqual(0);
+  // The face's own capture context is closed again; the page's track is the page's (still live).
+  expect(r.contextsWhile).toBe(r.contextsBefore + 1);
+  expect(r.contextsAfter).toBe(r.contextsBefore);
+  expect(r.trackState).toBe('live');
+});
+
+test('bad input to attach() and push() is a specific error with a code, as an error event and a rejection', async ({ page }) => {
+  test.setTimeout(120_000);
+  await openFace(page, base);
+  const r = await page.evaluate(async () => {
+    const w = window as any;
+    const face = w.face;
+    const events: string[] = [];
+    face.addEventListener('error', (e: any) => events.push(e.detail.code));
+    const outcome = async (fn: () => unknown) => {
+      try { await fn(); return 'accepted'; } catch (e: any) { return `${e.name} ${e.code}: ${e.message}`; }
+    };
+    const ctx = new AudioContext();
+    const ended = ctx.createMediaStreamDestination().stream.getAudioTracks()[0];
+    ended.stop();
+    const offline = new OfflineAudioContext(1, 128, 48000).createGain();
+    const out: Record<string, string> = {
+      text: await outcome(() => face.attach('speech.wav')),
+      endedTrack: await outcome(() => face.attach(ended)),
+      noAudio: await outcome(() => face.attach(new MediaStream())),
+      offlineNode: await outcome(() => face.attach(offline)),
+      bytes: await outcome(() => face.push(new Uint8Array(960), 48000)),
+      rateNaN: await outcome(() => face.push(new Int16Array(960), NaN)),
+      rateHuge: await outcome(() => face.push(new Int16Array(960), 1e9)),
+      nan: await outcome(() => { const f = new Float32Array(960); f[5] = NaN; face.push(f, 48000); }),
+      ok: await outcome(() => face.push(new Int16Array(960), 48000)),
+      rateChange: await outcome(() => face.push(new Int16Array(441), 44100)),
+    };
+    face.interrupt();
+    await ctx.close();
+    return { out, events };
+  });
+  const { out } = r;
+  expect(out.text).toBe('FacePolicyError audio-unsupported: attach() takes a MediaStream, a MediaStreamTrack or an AudioNode, not a string. For PCM samples use push(chunk, sampleRate).');
+  expect(out.endedTrack).toMatch(/^FacePolicyError audio-unsupported: attach\(\) was given an audio track that has ended/);
+  expect(out.noAudio).toMatch(/^FacePolicyError audio-unsupported: attach\(\) was given a MediaStream without an audio track/);
+  expect(out.offlineNode).toMatch(/^FacePolicyError audio-unsupported: attach\(\) was given a node of an OfflineAudioContext/);
+  expect(out.bytes).toMatch(/^FacePolicyError audio-unsupported: push\(\) chunk 1: the chunk is Uint8Array; give mono samples as a Float32Array/);
+  expect(out.rateNaN).toMatch(/^FacePolicyError audio-unsupported: push\(\) chunk 1: the sample rate is NaN; it must be/);
+  expect(out.rateHuge).toMatch(/^FacePolicyError audio-unsupported: push\(\) chunk 1: the sample rate is 1000000000;/);
+  expect(out.nan).toMatch(/^FacePolicyError audio-corrupt: push\(\) chunk 1: sample 5 is NaN\./);
+  expect(out.ok).toBe('accepted');
+  expect(out.rateChange).toMatch(/^FacePolicyError audio-unsupported: push\(\) chunk 2 is at 44100 Hz, the utterance so far at 48000 Hz/);
+  // Each refusal was an error event too, with the same code.
+  expect(r.events).toEqual(['audio-unsupported', 'audio-unsupported', 'audio-unsupported', 'audio-unsupported', 'audio-unsupported', 'audio-unsupported', 'audio-unsupported', 'audio-corrupt', 'audio-unsupported']);
+});
+
+/** The model folder on another origin, with the CORS header a CDN would send. */
+function corsModelServer(): Promise<{ server: Server; url: string }> {
+  const root = resolve(MODEL_DIR, '..');
+  const server = createServer((req, res) => {
+    const file = resolve(root, decodeURIComponent((req.url ?? '/').split('?')[0]).replace(/^\/models\//, ''));
+    if (!file.startsWith(root + sep) || !existsSync(file) || !statSync(file).isFile()) return void res.writeHead(404).end();
+    res.writeHead(200, { 'Access-Control-Allow-Origin': '*', 'Content-Length': String(statSync(file).size), 'Content-Type': 'application/octet-stream' });
+    createReadStream(file).pipe(res);
+  });
+  return new Promise((ok) => server.listen(0, '127.0.0.1', () => ok({ server, url: `http://127.0.0.1:${(server.address() as { port: number }).port}` })));
+}
+
+test('the element: allow-cross-origin set after it connected applies to the next load; push(), end() and interrupt() on <face-policy>', async ({ page }) => {
+  test.setTimeout(150_000);
+  const models = await corsModelServer();
+  const lib = await startLibraryServer({ csp: `default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; style-src 'self'; connect-src 'self' ${models.url}; object-src 'none'` });
+  try {
+    await page.goto(`${lib.url}/blank/`);
+    const r = await page.evaluate(async (modelUrl) => {
+      const { defineFacePolicyElement } = await import('/dist-lib/facepolicy.js' as string);
+      defineFacePolicyElement();
+      const el = document.createElement('face-policy') as any;
+      el.textures = 'plain';
+      document.body.append(el);
+      const next = (type: string) => new Promise<any>((ok) => el.addEventListener(type, (e: any) => ok(e.detail), { once: true }));
+      // Connected without the attribute: a model folder on another origin is refused.
+      let error = next('error');
+      el.model = modelUrl;
+      const refused = await error;
+      // The property set now, the next load takes it.
+      el.allowCrossOrigin = true;
+      const ready = next('ready');
+      await el.load();
+      const loaded = await ready;
+      // Pushed audio on the element: a vowel-like buzz, 20 ms chunks at 24 kHz.
+      const rate = 24000;
+      const frames: number[] = [];
+      el.addEventListener('frame', (e: any) => frames.push(e.detail.index));
+      const ended = next('end');
+      for (let c = 0; c < 50; c++) {
+        const chunk = new Float32Array(rate / 50);
+        for (let i = 0; i < chunk.length; i++) { const n = c * chunk.length + i; chunk[i] = 0.3 * Math.sign(Math.sin((2 * Math.PI * 140 * n) / rate)); }
+        el.push(chunk, rate);
+      }
+      const delays = { inputDelay: el.inputDelay, pushDelay: el.pushDelay, lookahead: loaded.lookahead, readyPushDelay: loaded.pushDelay };
+      el.end();
+      const end = await ended;
+      el.push(new Int16Array(480), rate);
+      const cut = next('end');
+      el.interrupt();
+      const interrupted = await cut;
+      // Off again: the next load refuses it again.
+      el.allowCrossOrigin = false;
+      error = next('error');
+      await el.load().catch(() => {});
+      const refusedAgain = await error;
+      return { refused, loaded, frames, end, delays, interrupted, refusedAgain };
+    }, `${models.url}/models/default/`);
+    expect(r.refused.code).toBe('model-load-failed');
+    expect(r.refused.message).toContain('is on another origin');
+    expect(r.loaded.model).toBeTruthy();
+    expect(r.end.reason).toBe('ended');
+    expect(r.frames.slice(0, 29)).toEqual(Array.from({ length: 29 }, (_, i) => i + 1)); // 1 s of audio: 30 frames
+    expect(r.delays.inputDelay).toBe(r.delays.pushDelay);
+    expect(r.delays.readyPushDelay).toBe(r.delays.pushDelay);
+    expect(r.delays.pushDelay).toBeGreaterThan(r.delays.lookahead);
+    expect(r.interrupted.reason).toBe('interrupted');
+    expect(r.refusedAgain.message).toContain('is on another origin');
+  } finally {
+    lib.server.close();
+    models.server.close();
+  }
 });

@@ -1,5 +1,5 @@
 import { execFileSync } from 'node:child_process';
-import { mkdtempSync, writeFileSync } from 'node:fs';
+import { cpSync, mkdtempSync, writeFileSync } from 'node:fs';
 import type { Server } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join, resolve } from 'node:path';
@@ -8,21 +8,28 @@ import type { Page } from '@playwright/test';
 import { serve } from '../../examples/serve.mjs';
 import { FIXTURES } from './helpers';
 
+let built: string | undefined;
+
 /**
  * The library as a page uses it (dist-lib/ built here), served by examples/serve.mjs with its
- * strict Content-Security-Policy, on an empty page of its own: the live-audio tests drive one
- * face through the JS API. Not cross-origin isolated (single-threaded WASM: the least CPU).
+ * strict Content-Security-Policy (or `csp`), on an empty page of its own: the live-audio tests
+ * drive one face through the JS API. Not cross-origin isolated (single-threaded WASM: the least CPU).
  */
-export async function startLibraryServer(): Promise<{ server: Server; url: string }> {
-  execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: resolve(import.meta.dirname, '../..'), stdio: 'inherit' });
-  const blank = mkdtempSync(join(tmpdir(), 'facepolicy-live-'));
-  writeFileSync(join(blank, 'index.html'), '<!doctype html><html lang="en"><head><meta charset="utf-8"><title>live audio</title></head><body></body></html>\n');
-  return serve({ port: 0, isolate: false, mounts: { '/fixtures/': FIXTURES, '/blank/': blank } });
+export async function startLibraryServer(opts: { csp?: string } = {}): Promise<{ server: Server; url: string }> {
+  const root = resolve(import.meta.dirname, '../..');
+  if (!built) {
+    execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: root, stdio: 'inherit' });
+    built = mkdtempSync(join(tmpdir(), 'facepolicy-live-'));
+    // A copy of the build, so that another build of dist-lib/ while this runs cannot pull it away.
+    cpSync(resolve(root, 'dist-lib'), join(built, 'lib'), { recursive: true });
+    writeFileSync(join(built, 'index.html'), '<!doctype html><html lang="en"><head><meta charset="utf-8"><title>live audio</title></head><body></body></html>\n');
+  }
+  return serve({ port: 0, isolate: false, csp: opts.csp, mounts: { '/fixtures/': FIXTURES, '/blank/': built, '/dist-lib/': join(built, 'lib') } });
 }
 
 /**
  * Opens the blank page and makes one face there (`window.face`, a FacePlayer from createFace),
- * loaded, with counters a test reads in `window.live`: `errors` (every `error` event),
+ * loaded, with `window.loadPcm(url)` (a WAV's 16-bit samples) and counters a test reads in `window.live`: `errors` (every `error` event),
  * `contexts` (AudioContexts made by the page and not closed), and the inference worker's streams
  * as the page's messages show them (`workerStarts`, `workerStops`, `workerDone`).
  */
@@ -30,6 +37,17 @@ export async function openFace(page: Page, base: string, options: Record<string,
   await page.addInitScript(() => {
     const live = { errors: [] as string[], contexts: 0, workerStarts: 0, workerStops: 0, workerDone: 0 };
     (window as any).live = live;
+    // The 16-bit samples of a mono PCM WAV, straight from its data chunk.
+    (window as any).loadPcm = async (url: string): Promise<Int16Array> => {
+      const bytes = await (await fetch(url)).arrayBuffer();
+      const view = new DataView(bytes);
+      for (let o = 12; o + 8 <= bytes.byteLength;) {
+        const id = String.fromCharCode(...new Uint8Array(bytes, o, 4)), size = view.getUint32(o + 4, true);
+        if (id === 'data') return new Int16Array(bytes.slice(o + 8, o + 8 + size));
+        o += 8 + size + (size & 1);
+      }
+      throw new Error(`${url}: no data chunk`);
+    };
     const Native = window.AudioContext;
     (window as any).AudioContext = class extends Native {
       constructor(opts?: AudioContextOptions) {
