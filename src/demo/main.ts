@@ -10,6 +10,8 @@ import { FacePlayer } from '../player/face-player';
 import { baseName, downloadBlob } from './download';
 import { LivePlot } from './plot';
 import { TestHook } from './test-hook';
+// The URL of the WASM build's binary that the inference worker's onnxruntime fetches (the same asset).
+import ortWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
 const ui = {
@@ -281,6 +283,18 @@ ui.drop.addEventListener('drop', (e) => {
 // A file dropped anywhere else must not make the browser navigate away from the demo.
 window.addEventListener('dragover', (e) => e.preventDefault());
 window.addEventListener('drop', (e) => e.preventDefault());
+
+/**
+ * The worker asks for onnxruntime's wasm (15 MB) only once the model files are in and the
+ * template parsed; fetched now, beside the model files, it is in the HTTP cache when it asks.
+ * Only where the WASM build will run: a WebGPU adapter means the WebGPU build's own binary.
+ */
+async function prefetchOrtWasm(): Promise<void> {
+  if (backend !== 'wasm' && (await navigator.gpu?.requestAdapter().catch(() => null))) return;
+  const res = await fetch(ortWasmUrl);
+  await res.arrayBuffer(); // read to the end, or the cache entry is not complete
+}
+void prefetchOrtWasm().catch(() => {}); // only a head start: the worker fetches it anyway
 
 ui.loadLabel.textContent = `Loading model "${modelName}"…`;
 (/^[\w.-]+$/.test(modelName)
