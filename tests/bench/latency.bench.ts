@@ -1,7 +1,8 @@
 import { resolve } from 'node:path';
 import { test, type CDPSession, type Page } from '@playwright/test';
 import { chromiumArgs } from '../../playwright.config';
-import { dropFile, envelopeAt, hook, pearson, readPcm16, waitReady } from '../e2e/helpers';
+import { dropFile, envelopeAt, hook, manifestJson, pearson, readPcm16, waitReady } from '../e2e/helpers';
+import { openFace, startLibraryServer } from '../e2e/live-page';
 import { bench, BENCH_FIXTURES, budget, f, instrument, manifest, stats, table, writeSection } from './lib';
 
 // Latency of the microphone path and A/V sync of file playback, with the main thread's long
@@ -65,6 +66,28 @@ const mainBudget = (m: MainThread) => [
 ];
 const MAIN_HEAD = ['while', 'seconds', 'long tasks (> 50 ms)', 'longest ms', 'long-task ms per s', 'main thread busy ms per s (script / style + layout)', 'rendered fps', 'animation frames per s'];
 
+/**
+ * Onset -> mouth latency: the mouth counts as open once its opening passes 30 % of the way from
+ * closed (10th percentile over the session) to open (90th): the first such 30 Hz sample after
+ * each speech onset (page clock, ms; the trace's `t` in seconds).
+ */
+function onsetLatencies(trace: { t: number; opening: number }[], onsets: number[]) {
+  const openings = trace.map((p) => p.opening).sort((a, b) => a - b);
+  const closed = openings[Math.floor(0.1 * openings.length)], open = openings[Math.floor(0.9 * openings.length)];
+  const threshold = closed + 0.3 * (open - closed);
+  const latencies: number[] = [];
+  let missed = 0, ambiguous = 0;
+  for (const onset of onsets.slice(1)) { // the first onset meets a cold start of the stream
+    // A mouth still open from the previous sentence at the onset makes it unmeasurable.
+    const before = trace.filter((p) => p.t * 1000 <= onset).pop();
+    if (!before || before.opening > threshold) { ambiguous++; continue; }
+    const hit = trace.find((p) => p.t * 1000 > onset && p.opening > threshold);
+    const ms = hit ? hit.t * 1000 - onset : Infinity;
+    if (ms < 2000) latencies.push(ms); else missed++;
+  }
+  return { latencies, missed, ambiguous, threshold };
+}
+
 test('microphone latency and main thread', async ({ page }) => {
   test.setTimeout(10 * 60_000);
   await instrument(page);
@@ -89,22 +112,8 @@ test('microphone latency and main thread', async ({ page }) => {
   await page.locator('#mic').click();
   if (h.error) throw new Error(`the microphone session failed: ${JSON.stringify(h.error)}`);
 
-  // The mouth counts as open once its opening passes 30 % of the way from closed (10th
-  // percentile over the session) to open (90th): the first such 30 Hz sample after each onset.
-  const openings = h.trace.map((p) => p.opening).sort((a, b) => a - b);
-  const closed = openings[Math.floor(0.1 * openings.length)], open = openings[Math.floor(0.9 * openings.length)];
-  const threshold = closed + 0.3 * (open - closed);
   const firstOnset = b.onsets[0] ?? Infinity;
-  const latencies: number[] = [];
-  let missed = 0, ambiguous = 0;
-  for (const onset of b.onsets.slice(1)) { // the first onset meets a cold start of the stream
-    // A mouth still open from the previous sentence at the onset makes it unmeasurable.
-    const before = h.trace.filter((p) => p.t * 1000 <= onset).pop();
-    if (!before || before.opening > threshold) { ambiguous++; continue; }
-    const hit = h.trace.find((p) => p.t * 1000 > onset && p.opening > threshold);
-    const ms = hit ? hit.t * 1000 - onset : Infinity;
-    if (ms < 2000) latencies.push(ms); else missed++;
-  }
+  const { latencies, missed, ambiguous, threshold } = onsetLatencies(h.trace, b.onsets);
   const lat = stats(latencies);
   if (b.capture.batches === 0) throw new Error('the capture worklet delivered nothing: the microphone did not start');
   if (b.onsets.length < 2) throw new Error(`no speech onsets found in what the capture worklet delivered (${b.capture.batches} batches at ${b.capture.rate} Hz, peak ${b.capture.peak.toFixed(3)}, longest near-silence ${b.capture.longestQuiet.toFixed(2)} s): is the fake microphone playing ${onsetWav}?`);
@@ -183,4 +192,64 @@ test('file playback A/V sync and main thread', async ({ page }) => {
     ...mainBudget(main),
   ].join('\n');
   writeSection('5-av-sync', 'File playback A/V sync, main thread while playing a file', text, { avErrorFrames: best, residualRms: err(best), stalls: h.stalls, loudnessToMouthLagFrames: bestLag, loudnessToMouthCorrelation: corrAt(bestLag), mainThread: main, samples: samples.length });
+});
+
+test('WebRTC track latency (attach)', async ({ page }) => {
+  test.setTimeout(10 * 60_000);
+  // The fake microphone (the onsets file) sent over an RTCPeerConnection to a second one in the
+  // same page; the face attaches the received track, as a call page does with its remote audio.
+  const { server, url } = await startLibraryServer();
+  try {
+    await instrument(page);
+    await openFace(page, url);
+    const lip: number[] = manifestJson().regions.lip;
+    const r = await page.evaluate(async ({ lip, seconds }) => {
+      const face = (window as any).face;
+      const rest: Float32Array = face.template.restPositions;
+      const mic = await navigator.mediaDevices.getUserMedia({ audio: true });
+      const a = new RTCPeerConnection(), b = new RTCPeerConnection();
+      a.onicecandidate = (e) => { if (e.candidate) void b.addIceCandidate(e.candidate); };
+      b.onicecandidate = (e) => { if (e.candidate) void a.addIceCandidate(e.candidate); };
+      const remote = new Promise<MediaStreamTrack>((ok) => { b.ontrack = (e) => ok(e.track); });
+      a.addTrack(mic.getAudioTracks()[0], mic);
+      await a.setLocalDescription(await a.createOffer());
+      await b.setRemoteDescription(a.localDescription!);
+      await b.setLocalDescription(await b.createAnswer());
+      await a.setRemoteDescription(b.localDescription!);
+      const track = await remote;
+      await face.attach(track);
+      // The face on screen at 30 Hz on its clock: the lips' mean distance from rest as the opening.
+      const trace: { t: number; opening: number }[] = [];
+      const timer = setInterval(() => {
+        const now = face.now();
+        if (!now) return;
+        let s = 0;
+        for (const i of lip) s += Math.hypot(now.vertices[3 * i] - rest[3 * i], now.vertices[3 * i + 1] - rest[3 * i + 1], now.vertices[3 * i + 2] - rest[3 * i + 2]);
+        trace.push({ t: now.time, opening: s / lip.length });
+      }, 1000 / 30);
+      await new Promise((ok) => setTimeout(ok, seconds * 1000));
+      clearInterval(timer);
+      const delay = face.inputDelay;
+      face.stop();
+      a.close(); b.close(); mic.getTracks().forEach((t) => t.stop());
+      return { trace, delay, backend: face.backend, errors: (window as any).live.errors as string[] };
+    }, { lip, seconds: MIC_SECONDS });
+    const b = await bench(page);
+    if (r.errors.length) throw new Error(`the attached track failed: ${r.errors.join('; ')}`);
+    if (b.onsets.length < 2) throw new Error(`no speech onsets in what the face captured from the track (${b.capture.batches} batches at ${b.capture.rate} Hz, peak ${b.capture.peak.toFixed(3)})`);
+    const { latencies, missed, ambiguous } = onsetLatencies(r.trace, b.onsets);
+    const lat = stats(latencies);
+    const text = [
+      `The fake microphone (2 s of silence, then 1.2 s of espeak-ng speech, looped) sent through an RTCPeerConnection pair in the page; the face attaches the received track. ${MIC_SECONDS} s, K = ${manifest.scheduler.ddim_steps}, backend ${r.backend?.backend} with ${r.backend?.threads} thread(s).`,
+      'Latency = from the speech onset sample entering the page from the face\'s capture worklet (the received track; page clock) to the first 30 Hz sample of the face whose lips\' mean distance from rest passes 30 % of its closed-to-open range.',
+      '',
+      table(['onsets measured', 'skipped (mouth open at the onset)', 'missed (no opening within 2 s)', 'latency p50 ms', 'p95 ms', 'min ms', 'max ms', 'reported inputDelay (s)'],
+        [[latencies.length, ambiguous, missed, f(lat.p50, 0), f(lat.p95, 0), f(lat.min, 0), f(lat.max, 0), f(r.delay, 3)]]),
+      '',
+      budget('WebRTC track latency within the microphone\'s budget (≤ 400 ms)', `p50 ${f(lat.p50, 0)} ms, p95 ${f(lat.p95, 0)} ms${missed ? `, ${missed} onset(s) without a mouth opening` : ''}`, lat.n > 0 && lat.p95 <= 400 && missed === 0),
+    ].join('\n');
+    writeSection('4b-webrtc-latency', 'WebRTC track latency (attach)', text, { latencies, missed, ambiguous, inputDelay: r.delay, backend: r.backend, onsets: b.onsets.length });
+  } finally {
+    server.close();
+  }
 });
