@@ -17,8 +17,8 @@ export class RestEase {
 
   /** The vertices at clock time `t`, or undefined once the ease is over (the face is at rest). */
   sample(t: number): Float32Array | undefined {
+    if (t >= this.start + this.seconds) return undefined;
     const x = (t - this.start) / this.seconds;
-    if (x >= 1) return undefined;
     const u = x <= 0 ? 0 : x * x * (3 - 2 * x); // share of the way to rest
     for (let k = 0; k < this.out.length; k++) this.out[k] = this.from[k] + u * (this.rest[k] - this.from[k]);
     return this.out;
