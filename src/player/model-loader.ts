@@ -133,7 +133,7 @@ export async function loadModel(
       const cached = await cache.get(url, hashes[i]);
       if (cached.kind === 'hit') {
         const n = cached.bytes.byteLength;
-        if (n > caps[i]) throw new FacePolicyError('file-too-large', `The cached copy of ${url} is ${mb(n)}, more than the ${mb(caps[i])} a model file may have here.`);
+        if (n > caps[i]) throw new FacePolicyError('file-too-large', `The cached copy of ${url} is ${mb(n)}, more than the ${mb(caps[i])} a model file may have here. It is not a model this app can run; re-export the model.`);
         sizes.set(file, n);
         loaded.set(file, n);
         report.fromCache.push(file);
