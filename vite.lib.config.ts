@@ -86,6 +86,23 @@ function defineElementModule(): Plugin {
 }
 
 /**
+ * onnxruntime-web finds its own file with `new (let e = URL)('ort.wasm.min.mjs', import.meta.url)`,
+ * written so that bundlers leave it alone (the face sets ort/'s URL, so it is never fetched). The
+ * minifier folds that back into `new URL('…', import.meta.url)`, which an app's bundler then tries
+ * to resolve at build time and warns about; `new globalThis.URL` keeps it opaque to them.
+ */
+function ortSelfUrlOpaque(): Plugin {
+  return {
+    name: 'facepolicy-ort-self-url-opaque',
+    // Before the chunks' hashes are computed, so that the file names follow the content.
+    renderChunk(code) {
+      const out = code.replace(/\bnew URL\((`|"|')(ort[\w.-]*\.mjs)\1,\s*import\.meta\.url\)/g, 'new globalThis.URL($1$2$1, import.meta.url)');
+      return out === code ? null : { code: out, map: null };
+    },
+  };
+}
+
+/**
  * KTX2Loader's default transcoder URLs (new URL('../libs/basis/…', import.meta.url)) would be inlined
  * as 700 KB of base64 by a library build; the face always sets the transcoder path to basis/.
  */
@@ -131,7 +148,7 @@ function libraryConfig(standalone: boolean): UserConfig {
       // ort/ (the configurable assets URL) instead of hashed copies inside the bundle.
       conditions: ['onnxruntime-web-use-extern-wasm', ...defaultClientConditions],
     },
-    worker: { format: 'es' },
+    worker: { format: 'es', plugins: () => [ortSelfUrlOpaque()] },
     plugins: standalone
       ? [dropKtx2DefaultTranscoder(), noThreeGlobal()]
       : [threeFromThePage(), defineElementModule(), copyRuntimeFiles()],

@@ -97,7 +97,9 @@ async function expectOneThreeAndAnimation(page: Page, seen: { console: string[];
 
 test('the tarball installed into a fresh Vite app: it builds, and the face animates a speech file', async ({ page }) => {
   test.setTimeout(180_000);
-  const dist = buildViteApp(app);
+  const { dist, output } = buildViteApp(app);
+  // The library adds no warning to the app's build (onnxruntime-web's self-URL stays opaque to Vite).
+  expect(output).not.toContain("doesn't exist at build time");
   // The app's bundle holds three.js once (its own import and the library's are the same module).
   const js = readdirSync(join(dist, 'assets')).filter((f) => f.endsWith('.js')).map((f) => readFileSync(join(dist, 'assets', f), 'utf8')).join('\n');
   expect(js.split('Multiple instances of Three.js').length - 1).toBe(1);

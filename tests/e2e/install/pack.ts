@@ -1,4 +1,4 @@
-import { execFileSync } from 'node:child_process';
+import { execFileSync, spawnSync } from 'node:child_process';
 import { cpSync, readdirSync } from 'node:fs';
 import { basename, join, resolve } from 'node:path';
 
@@ -37,8 +37,10 @@ export function installViteApp(dir: string, tarball: string): string {
   return app;
 }
 
-/** `vite build` of the app; returns the build folder. */
-export function buildViteApp(app: string): string {
-  execFileSync(join(app, 'node_modules/.bin/vite'), ['build', '--logLevel', 'warn'], { cwd: app, stdio: 'pipe' });
-  return join(app, 'dist');
+/** `vite build` of the app; returns the build folder and what Vite printed (warnings). */
+export function buildViteApp(app: string): { dist: string; output: string } {
+  const run = spawnSync(join(app, 'node_modules/.bin/vite'), ['build', '--logLevel', 'warn'], { cwd: app, encoding: 'utf8' });
+  const output = `${run.stdout}${run.stderr}`;
+  if (run.status !== 0) throw new Error(`vite build of ${app} failed (${run.status ?? run.signal}):\n${output}`);
+  return { dist: join(app, 'dist'), output };
 }
