@@ -10,8 +10,6 @@ export type AttachSource = MediaStream | MediaStreamTrack | AudioNode;
 export interface AttachOptions {
   /** Also play the source to the speakers (default false: the page plays its call audio itself). */
   monitor?: boolean;
-  /** Seconds of compute the delay allows for at the start (default 0.25). */
-  computeAllowance?: number;
 }
 
 /**
@@ -48,7 +46,7 @@ export function checkAttachSource(source: unknown): AttachSource {
  * Audio the page already has -> face: a WebRTC track of a call or a voice agent, any MediaStream,
  * or a node of the page's own Web Audio graph. It is captured, not played (unless `monitor`):
  * the page plays its audio itself, delayed by `latency` if it wants the face in sync. The delay
- * is 'steady' (CaptureSession): it only grows, when this machine falls behind.
+ * follows the machine as the microphone's does (CaptureSession); each change is reported.
  */
 export class AttachSession extends CaptureSession {
   private label = '';
@@ -57,9 +55,7 @@ export class AttachSession extends CaptureSession {
     source: AttachSource, client: InferenceClient, manifest: Manifest, template: Float32Array, ddimSteps: number,
     opts: AttachOptions & { onStatus?: (s: CaptureStatus) => void; onAudio?: (samples: Float32Array) => void; onEnded?: () => void },
   ): Promise<AttachSession> {
-    const session = new AttachSession(client, manifest, template, ddimSteps, {
-      delay: 'steady', computeAllowance: opts.computeAllowance, onStatus: opts.onStatus, onAudio: opts.onAudio,
-    });
+    const session = new AttachSession(client, manifest, template, ddimSteps, { onStatus: opts.onStatus, onAudio: opts.onAudio });
     const rate = manifest.sample_rate;
     await session.open(async (onSamples) => {
       const capture = source instanceof AudioNode

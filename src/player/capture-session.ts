@@ -24,15 +24,6 @@ export interface OpenCapture {
 }
 
 export interface CaptureSessionOptions {
-  /**
-   * How the delay moves. 'adaptive' (the microphone): it starts at what the first step needs and
-   * follows the machine down by at most 20 ms a step. 'steady' (an attached track the page also
-   * plays): it starts at look-ahead + capture buffering + a compute allowance and only grows when
-   * a step arrives late, so a page that delays its own playback by it stays in sync.
-   */
-  delay: 'adaptive' | 'steady';
-  /** Seconds of compute the 'steady' delay allows for at the start. */
-  computeAllowance?: number;
   onStatus?: (s: CaptureStatus) => void;
   /** Sees every captured batch (model rate) before it goes to the worker, e.g. to keep it. */
   onAudio?: (samples: Float32Array) => void;
@@ -40,12 +31,13 @@ export interface CaptureSessionOptions {
 
 /** Margin over the measured need, for the jitter of steps and of the page's timers. */
 const JITTER_S = 0.06;
-/** Compute a 'steady' delay allows before the first step has been measured. */
-export const DEFAULT_COMPUTE_ALLOWANCE_S = 0.25;
 
 /**
  * Live captured audio -> face: the microphone (MicSession) and an attached track or AudioNode
  * (AttachSession). Frames are shown on the page's clock, a delay after their audio was captured.
+ * The delay starts at what the first step needs (look-ahead + capture buffering + compute) and
+ * follows the machine: a late step raises it at once, early ones lower it slowly, so the face stays
+ * as close to the voice as this machine allows without stutter, and recovers after a slow spell.
  * An interrupt (`restart`) drops the worker stream of what was said so far (its late frames carry
  * the old stream id and are dropped by the player) and starts a new one from the neutral face
  * with the next captured sample, while the capture keeps running.
@@ -82,12 +74,6 @@ export class CaptureSession {
       this.client.stop(this.streamId);
       throw e;
     }
-    if (this.opts.delay === 'steady') this.delay = this.floor;
-  }
-
-  /** The least delay a 'steady' session starts with. */
-  private get floor(): number {
-    return this.lookahead + this.captureBuffer + (this.opts.computeAllowance ?? DEFAULT_COMPUTE_ALLOWANCE_S);
   }
 
   get captureBuffer(): number {
@@ -121,12 +107,11 @@ export class CaptureSession {
     const now = performance.now() / 1000;
     const fps = this.manifest.fps;
     // Frame `first` must not be due before it arrived (plus a margin for jitter): the smallest
-    // workable delay. A late step raises the delay at once. 'adaptive': an early one lowers it by
-    // at most 20 ms per step, so that a slow start (device warm-up, first-run compile) is not kept
-    // forever and the face never visibly jumps. 'steady' never lowers it.
+    // workable delay. A late step raises the delay at once; an early one lowers it by at most
+    // 20 ms per step, so that a slow start (device warm-up, first-run compile) is not kept
+    // forever and the face never visibly jumps.
     const needed = now + JITTER_S - (this.captureStart + e.first / fps);
-    if (this.delay < 0 || needed > this.delay) this.delay = needed;
-    else if (this.opts.delay === 'adaptive') this.delay = Math.max(needed, this.delay - 0.02);
+    this.delay = this.delay < 0 || needed > this.delay ? needed : Math.max(needed, this.delay - 0.02);
     this.timeline.startTime = this.captureStart + this.delay;
     this.opts.onStatus?.({
       latency: this.delay, backlog: Math.max(0, (this.captured - this.processed) / this.manifest.sample_rate),

@@ -48,8 +48,8 @@ export interface FaceOptions {
   /** Solve the template's ARKit blendshape weights for every frame (in the `frame` event). */
   arkit?: boolean;
   /**
-   * Seconds of compute the face allows for on live input (`push`, `attach`) beyond the model's
-   * look-ahead; default 0.25. The delay of pushed audio (`pushDelay`) is look-ahead + this.
+   * Seconds of compute the face allows for on pushed audio beyond the model's look-ahead;
+   * default 0.25. The delay of pushed audio (`pushDelay`) is look-ahead + this.
    */
   computeAllowance?: number;
   /** Seconds of animation kept for export (default 120 for files, 30 for the microphone; a minute of the default head is 58 MB). */
@@ -76,7 +76,7 @@ export interface ReadyDetail {
   lookahead: number;
   /**
    * Seconds by which the page delays its playback of pushed audio to be in sync with the face:
-   * look-ahead + `computeAllowance` (FacePlayer.pushDelay). Attached sources report theirs in `status`.
+   * look-ahead + `computeAllowance` (FacePlayer.pushDelay). Attached sources report theirs in `live`, the microphone in `status`.
    */
   pushDelay: number;
 }

@@ -15,13 +15,13 @@ import { defaultAssetsBase } from './assets';
 import { AnimationRecord, DEFAULT_RECORD_SECONDS, MIC_RECORD_SECONDS } from './animation-record';
 import { AudioKeeper } from './audio-keeper';
 import { AttachSession, checkAttachSource, type AttachOptions, type AttachSource } from './attach-session';
-import { CaptureSession, DEFAULT_COMPUTE_ALLOWANCE_S } from './capture-session';
+import { CaptureSession } from './capture-session';
 import type { AudioInput, EndDetail, FaceEventMap, FaceOptions } from './events';
 import { FileSession } from './file-session';
 import { loadGoldenStream } from './golden';
 import type { FramesEvent, InferenceClient } from './inference-client';
 import { MicSession } from './mic-session';
-import { PushSession } from './push-session';
+import { DEFAULT_COMPUTE_ALLOWANCE_S, PushSession } from './push-session';
 import { RestEase } from './rest-ease';
 import type { LoadedModel, LoadProgress } from './model-loader';
 import { ReplaySession } from './replay';
@@ -156,8 +156,8 @@ export class FacePlayer extends EventTarget {
   /**
    * Seconds the face shows a sound after the audio it was given carries it, for what plays now:
    * the microphone's or an attached source's measured delay (capture buffering + look-ahead +
-   * compute; it changes only when this machine falls behind, each change is in a `status` / `live`
-   * event), pushed audio's fixed `pushDelay`, and 0 for files (played in sync with their sound).
+   * compute; it follows this machine, each step's value is in a `status` / `live` event), pushed
+   * audio's fixed `pushDelay`, and 0 for files (played in sync with their sound).
    */
   get inputDelay(): number {
     const s = this.session;
@@ -396,7 +396,7 @@ export class FacePlayer extends EventTarget {
     const keeper = new AudioKeeper(seconds * m.sample_rate);
     try {
       const s: AttachSession = await AttachSession.start(checked, this.client!, m, this.rest!, this.ddimSteps, {
-        monitor: opts.monitor, computeAllowance: opts.computeAllowance ?? this.options.computeAllowance,
+        monitor: opts.monitor,
         onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'attach', device: s.sourceLabel, ...st }); },
         onAudio: keeper.add,
         onEnded: () => { if (this.session === s) this.endSession('ended'); },

@@ -19,7 +19,7 @@ export class MicSession extends CaptureSession {
     client: InferenceClient, manifest: Manifest, template: Float32Array, ddimSteps: number,
     onStatus?: (s: MicStatus) => void, onAudio?: (samples: Float32Array) => void,
   ): Promise<MicSession> {
-    const session = new MicSession(client, manifest, template, ddimSteps, { delay: 'adaptive', onStatus, onAudio });
+    const session = new MicSession(client, manifest, template, ddimSteps, { onStatus, onAudio });
     await session.open(async (onSamples) => (session.mic = await Microphone.open(manifest.sample_rate, onSamples)));
     return session;
   }

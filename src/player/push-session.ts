@@ -4,6 +4,9 @@ import type { Manifest } from '../core/manifest';
 import { FrameTimeline } from '../face/timeline';
 import type { FramesEvent, InferenceClient } from './inference-client';
 
+/** Compute the delay of pushed audio allows for beyond the look-ahead (FaceOptions.computeAllowance). */
+export const DEFAULT_COMPUTE_ALLOWANCE_S = 0.25;
+
 export interface PushStatus {
   /**
    * Seconds from the first chunk's arrival to the face showing its first sample: the delay the

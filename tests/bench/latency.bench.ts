@@ -206,7 +206,8 @@ test('WebRTC track latency (attach)', async ({ page }) => {
     const r = await page.evaluate(async ({ lip, seconds }) => {
       const face = (window as any).face;
       const rest: Float32Array = face.template.restPositions;
-      const mic = await navigator.mediaDevices.getUserMedia({ audio: true });
+      // The capture file as it is: no echo cancellation, noise suppression or gain control on it.
+      const mic = await navigator.mediaDevices.getUserMedia({ audio: { echoCancellation: false, noiseSuppression: false, autoGainControl: false } });
       const a = new RTCPeerConnection(), b = new RTCPeerConnection();
       a.onicecandidate = (e) => { if (e.candidate) void b.addIceCandidate(e.candidate); };
       b.onicecandidate = (e) => { if (e.candidate) void a.addIceCandidate(e.candidate); };
@@ -217,6 +218,13 @@ test('WebRTC track latency (attach)', async ({ page }) => {
       await b.setLocalDescription(await b.createAnswer());
       await a.setRemoteDescription(b.localDescription!);
       const track = await remote;
+      const connected = new Promise<void>((ok) => { const t = setInterval(() => { if (b.connectionState === 'connected') { clearInterval(t); ok(); } }, 20); });
+      await Promise.race([connected, new Promise((_, fail) => setTimeout(() => fail(new Error(`the peer connection did not connect (${b.connectionState})`)), 30_000))]);
+      // As a call page does: the remote audio plays through an <audio> element (muted: a bench makes no sound).
+      const audio = document.createElement('audio');
+      audio.muted = true;
+      audio.srcObject = new MediaStream([track]);
+      await audio.play().catch(() => {});
       await face.attach(track);
       // The face on screen at 30 Hz on its clock: the lips' mean distance from rest as the opening.
       const trace: { t: number; opening: number }[] = [];
@@ -246,7 +254,8 @@ test('WebRTC track latency (attach)', async ({ page }) => {
       table(['onsets measured', 'skipped (mouth open at the onset)', 'missed (no opening within 2 s)', 'latency p50 ms', 'p95 ms', 'min ms', 'max ms', 'reported inputDelay (s)'],
         [[latencies.length, ambiguous, missed, f(lat.p50, 0), f(lat.p95, 0), f(lat.min, 0), f(lat.max, 0), f(r.delay, 3)]]),
       '',
-      budget('WebRTC track latency within the microphone\'s budget (≤ 400 ms)', `p50 ${f(lat.p50, 0)} ms, p95 ${f(lat.p95, 0)} ms${missed ? `, ${missed} onset(s) without a mouth opening` : ''}`, lat.n > 0 && lat.p95 <= 400 && missed === 0),
+      // The onsets repeat every 3.2 s: a face further behind than that matches a later onset.
+      budget('WebRTC track latency within the microphone\'s budget (≤ 400 ms)', `p50 ${f(lat.p50, 0)} ms, p95 ${f(lat.p95, 0)} ms, reported delay ${f(r.delay, 2)} s${r.delay > 3 ? ' (beyond the 3.2 s loop: the onset match is aliased)' : ''}${missed ? `, ${missed} onset(s) without a mouth opening` : ''}`, lat.n > 0 && lat.p95 <= 400 && missed === 0 && r.delay < 3),
     ].join('\n');
     writeSection('4b-webrtc-latency', 'WebRTC track latency (attach)', text, { latencies, missed, ambiguous, inputDelay: r.delay, backend: r.backend, onsets: b.onsets.length });
   } finally {

@@ -1,5 +1,5 @@
 import { execFileSync } from 'node:child_process';
-import { cpSync, mkdtempSync, writeFileSync } from 'node:fs';
+import { cpSync, existsSync, mkdtempSync, rmSync, writeFileSync } from 'node:fs';
 import type { Server } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join, resolve } from 'node:path';
@@ -18,11 +18,22 @@ let built: string | undefined;
 export async function startLibraryServer(opts: { csp?: string } = {}): Promise<{ server: Server; url: string }> {
   const root = resolve(import.meta.dirname, '../..');
   if (!built) {
-    execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: root, stdio: 'inherit' });
-    built = mkdtempSync(join(tmpdir(), 'facepolicy-live-'));
-    // A copy of the build, so that another build of dist-lib/ while this runs cannot pull it away.
-    cpSync(resolve(root, 'dist-lib'), join(built, 'lib'), { recursive: true });
-    writeFileSync(join(built, 'index.html'), '<!doctype html><html lang="en"><head><meta charset="utf-8"><title>live audio</title></head><body></body></html>\n');
+    const dir = mkdtempSync(join(tmpdir(), 'facepolicy-live-'));
+    process.on('exit', () => rmSync(dir, { recursive: true, force: true }));
+    writeFileSync(join(dir, 'index.html'), '<!doctype html><html lang="en"><head><meta charset="utf-8"><title>live audio</title></head><body></body></html>\n');
+    // A copy of the build, so that another build of dist-lib/ while this runs cannot pull it away
+    // (and built again if one did while it was copied).
+    const lib = join(dir, 'lib');
+    for (let attempt = 1; ; attempt++) {
+      rmSync(lib, { recursive: true, force: true });
+      try {
+        execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: root, stdio: 'inherit' });
+        cpSync(resolve(root, 'dist-lib'), lib, { recursive: true });
+        if (['facepolicy.js', 'ort/ort-wasm-simd-threaded.wasm'].every((f) => existsSync(join(lib, f)))) break;
+      } catch (e) { if (attempt === 3) throw e; /* another build removed files meanwhile */ }
+      if (attempt === 3) throw new Error('dist-lib/ kept changing while it was copied: is another build running?');
+    }
+    built = dir;
   }
   return serve({ port: 0, isolate: false, csp: opts.csp, mounts: { '/fixtures/': FIXTURES, '/blank/': built, '/dist-lib/': join(built, 'lib') } });
 }
