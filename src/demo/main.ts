@@ -59,7 +59,8 @@ function filesFrom(): string {
   if (!c) return '';
   if (!c.available) return `downloaded, not cached: ${c.reason}`;
   const refused = c.rejected.length ? `; cached ${c.rejected.join(', ')} failed its hash check and was downloaded again` : '';
-  return fromCache >= total && total > 0 ? `from this browser's cache, hash-checked${refused}` : `${mb(fromCache)} MB from this browser's cache${refused}`;
+  if (fromCache >= total && total > 0) return `from this browser's cache, hash-checked${refused}`;
+  return fromCache > 0 ? `${mb(fromCache)} MB from this browser's cache, the rest downloaded${refused}` : `downloaded, kept in this browser's cache for the next visit${refused}`;
 }
 player.addEventListener('progress', ({ detail: p }) => {
   ui.progress.max = Math.max(1, p.total);

@@ -60,6 +60,7 @@ test('a repeat visit loads the model from Cache Storage, hash-checked; a tampere
   expect(h.cache).toEqual({ available: true, rejected: [] });
   expect(h.modelBytes).toEqual({ total, fromCache: 0 });
   for (const f of ['manifest.json', ...files]) expect(first.get(f), f).toBe(1);
+  expect(await page.locator('#backend').getAttribute('title')).toMatch(/Model files: downloaded, kept in this browser's cache for the next visit/);
   const stored = await cachedEntries(page);
   expect(stored.map((e) => e.sha256).sort()).toEqual(files.map((f) => manifest.files[f] ?? manifest.template.sha256).sort());
 
@@ -131,7 +132,9 @@ test('a file dropped while the model loads plays once it is ready; the microphon
   // Hold the denoiser's download until the file has been dropped, so the drop lands mid-load.
   let release!: () => void;
   const held = new Promise<void>((r) => { release = r; });
-  await page.route('**/models/default/denoiser.onnx', async (r) => { await held; await r.continue(); });
+  // (Under heavy load the hold can outlast the app's 20 s stall limit: the app then retries, and
+  // the abandoned request can no longer be continued.)
+  await page.route('**/models/default/denoiser.onnx', async (r) => { await held; await r.continue().catch(() => {}); });
   await page.goto('/');
   await expect(page.locator('#load-progress')).toBeVisible();
   await expect(page.locator('#mic')).toBeEnabled();
