@@ -19,6 +19,7 @@ closure too; its vowel ratio of 0 is what fails it.
 """
 from __future__ import annotations
 
+import sys
 import zlib
 from pathlib import Path
 
@@ -186,9 +187,9 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
                 rest_gap.append(gap[start:])
             done += 1
             if progress:
-                print(f"\r{ds.root.name} {split}: {done}/{total} utterances ({lang})", end="", flush=True)
+                print(f"\r{ds.root.name} {split}: {done}/{total} utterances ({lang})", end="", flush=True, file=sys.stderr)
     if progress:
-        print()
+        print(file=sys.stderr)
 
     def results(parts: list[dict]) -> dict:
         merged = {m: tuple(sum((list(p[m][k]) for p in parts), []) for k in range(3)) for m in parts[0]}
