@@ -110,7 +110,7 @@ async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
   buffers = msg.graphs;
   template = msg.template;
   wasmPaths = msg.wasmPaths;
-  wasmThreads = chooseWasmThreads({ requested: msg.threads, cores: scope.navigator.hardwareConcurrency || 1, crossOriginIsolated: scope.crossOriginIsolated });
+  wasmThreads = chooseWasmThreads({ requested: msg.threads, cores: msg.cores || scope.navigator.hardwareConcurrency || 1, crossOriginIsolated: scope.crossOriginIsolated });
   let reason: string | undefined;
   if (msg.backend !== 'wasm') {
     try {

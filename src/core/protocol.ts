@@ -19,6 +19,9 @@ export type ToWorker =
       backend: BackendPreference;
       /** WASM threads; 0 = choose (needs cross-origin isolation to exceed 1). */
       threads: number;
+      /** The page's navigator.hardwareConcurrency: the page is what needs a core left to it, and a
+       *  page that emulates another machine (tests, devtools) is believed. Default: the worker's. */
+      cores?: number;
       /** URL prefix of onnxruntime-web's .mjs/.wasm files (the library build); default: next to the worker. */
       wasmPaths?: string;
     }

@@ -73,6 +73,7 @@ export class InferenceClient {
     const init: InitMessage = {
       type: 'init', manifest: model.manifest, graphs: { ...model.graphs }, template: template.slice(),
       backend: opts.backend ?? 'auto', threads: opts.threads ?? 0, wasmPaths: opts.wasmPaths,
+      cores: navigator.hardwareConcurrency,
     };
     const client = new InferenceClient(init, opts);
     client.info = await client.spawn();

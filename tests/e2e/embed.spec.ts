@@ -133,6 +133,10 @@ test('two faces on the example page play their own audio through one worker, und
   await closed;
 
   // WASM threads under the same policy: onnxruntime-web's pthread workers load its same-origin glue.
+  // The worker leaves one core to the page (core/threads.ts), so the test machine's two cores would
+  // give one thread: the page is told it has four.
+  const cdp = await page.context().newCDPSession(page);
+  await cdp.send('Emulation.setHardwareConcurrencyOverride', { hardwareConcurrency: 4 });
   const threaded = await page.evaluate(async () => {
     const el = document.createElement('face-policy');
     for (const [k, v] of Object.entries({ model: '/models/default/', textures: 'plain', threads: '2' })) el.setAttribute(k, v);
