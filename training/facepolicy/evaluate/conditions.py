@@ -9,6 +9,11 @@ from dataclasses import dataclass
 import numpy as np
 
 TAIL_S = 3.0
+SETTLE_S = 0.5  # rest is measured from this far into the tail
+# The loudness -> jawOpen heuristic as `facepolicy eval` fitted it on data/corpus-default's
+# training split (grid search of the lip error): fixed here so the checks need no corpus.
+HEURISTIC_GAIN = 0.2
+HEURISTIC_RANGE_DB = 30.0
 
 
 class RealVoiceError(ValueError):

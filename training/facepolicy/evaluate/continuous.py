@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .conditions import CONDITIONS, RealVoiceError, condition_audio
+from .conditions import CONDITIONS, HEURISTIC_GAIN, HEURISTIC_RANGE_DB, SETTLE_S, RealVoiceError, condition_audio
 from .lip_gap import is_bilabial, phone_frames, pooled, rest_measures, word_measures
 
 DEFAULT_PER_LANGUAGE = 40
@@ -130,7 +130,7 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
     """Run the continuous check of one model on one corpus split; plain floats (JSON-ready).
 
     model: exported folder or checkpoint, as real_voice_check takes. runtime: (runtime, asset, kind)
-    already opened by open_policy (to check several corpora without reopening it).
+    already opened by open_policy_on_head (to check several corpora without reopening it).
     exclude: {speaker: reason} left out (default NOT_THEIR_LANGUAGE). strict: see sample_utterances.
     Returns {"model", "kind", "corpus", "split", "seed", "ddim_steps", "initial_noise_scale",
     "min_seconds", "excluded", "languages": {lang: {"ids", "speakers", "seconds", "results":
@@ -142,12 +142,12 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
     from ..contract.windows import frame_at
     from .baselines import JawHeuristic
     from .metrics import mouth_opening, mouth_vertices
-    from .real_voice import HEURISTIC_GAIN, HEURISTIC_RANGE_DB, SETTLE_S, open_policy
+    from .sources import open_policy_on_head
 
     exclude = NOT_THEIR_LANGUAGE if exclude is None else exclude
     ds = open_corpus(corpus, split)
     chosen = sample_utterances(ds, split, languages, per_language, seed, min_seconds, exclude, strict)
-    rt, asset, kind = runtime or open_policy(model, template, threads)
+    rt, asset, kind = runtime or open_policy_on_head(model, template, threads)
     cfg = rt.contract
     if ds.sample_rate != cfg.sample_rate or ds.fps != cfg.fps:
         raise RealVoiceError(f"{model}: runs at {cfg.sample_rate} Hz / {cfg.fps:g} fps; {ds.root} is "

@@ -51,49 +51,16 @@ from pathlib import Path
 import numpy as np
 
 from ..contract.stream import add_sampling_arguments
-from .conditions import CONDITIONS, RealVoiceError, condition_audio
+from .conditions import CONDITIONS, HEURISTIC_GAIN, HEURISTIC_RANGE_DB, SETTLE_S, RealVoiceError, condition_audio
 from .lip_gap import CLOSED_MM, is_bilabial, pooled, rest_measures, silence_dynamics, word_measures
-from .sources import add_source_arguments
+from .sources import add_source_arguments, open_policy_on_head
 
-SETTLE_S = 0.5
-# The loudness -> jawOpen heuristic as `facepolicy eval` fitted it on data/corpus-default's
-# training split (grid search of the lip error): fixed here so the check needs no corpus.
-HEURISTIC_GAIN = 0.2
-HEURISTIC_RANGE_DB = 30.0
 
 FIGURE_WORDS = ("pizzeria_pepperoni", "umbrella", "pizzeria_salami")  # mid-word p, m b, m
 FIGURE_CONDITIONS = ("silence", "laptop mic")
 
 METHODS = {"model": "3DFacePolicy", "heuristic": "loudness → jawOpen", "static": "static template",
            "reference": "reference (rules on the real timings)"}
-
-
-# ---------------------------------------------------------------------------------------------
-# Running a policy
-
-
-def open_policy(source: str | Path, template: str | Path | None, threads: int):
-    """(runtime, template asset, kind) for an exported model folder or a training checkpoint."""
-    from ..template import SHIPPED_TEMPLATE, load_template
-    from .sources import open_policy as open_source
-
-    source = Path(source)
-    try:
-        runtime, kind = open_source(source, threads)
-    except FileNotFoundError as exc:
-        raise RealVoiceError(str(exc)) from exc
-    if kind == "onnx":
-        asset = load_template(template or source / runtime.manifest["template"]["file"])
-    else:
-        folder = Path(template) if template else SHIPPED_TEMPLATE
-        if not (folder / "template.glb").is_file():
-            raise RealVoiceError(f"{folder}: no template.glb; pass template= the template or model folder the "
-                                 f"checkpoint {source} was trained on")
-        asset = load_template(folder)
-    if asset.neutral.shape != runtime.template.shape or not np.allclose(asset.neutral, runtime.template, atol=1e-6):
-        raise RealVoiceError(f"{source}: its template is not the head in {asset.path}; pass template= the folder "
-                             "it was trained on")
-    return runtime, asset, kind
 
 
 def real_voice_check(model: str | Path, *, words: str | Path | None = None, template: str | Path | None = None,
@@ -153,7 +120,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown or not names:
         raise RealVoiceError(f"unknown conditions {unknown}; choose from {', '.join(CONDITIONS)}")
-    runtime, asset, kind = open_policy(model, template, threads)
+    runtime, asset, kind = open_policy_on_head(model, template, threads)
     cfg = runtime.contract
     ds = RealWordsDataset(words or DEFAULT_ROOT, template_dir=asset.path)
     if ds.sample_rate != cfg.sample_rate or ds.fps != cfg.fps:
