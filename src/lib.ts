@@ -16,8 +16,11 @@ export { decodeFramesFile } from './export/frames-file';
 export { ArkitAvatar, type ArkitAvatarOptions } from './embed/arkit-avatar';
 export { FacePlayer } from './player/face-player';
 export type {
-  AudioInput, EndDetail, ErrorDetail, FaceEventMap, FaceOptions, FrameDetail, ReadyDetail, StatusDetail, StepDetail,
+  AttachOptions, AttachSource, AudioInput, EndDetail, ErrorDetail, FaceEventMap, FaceOptions, FrameDetail, LiveStatusDetail,
+  PcmChunk, ReadyDetail, StatusDetail, StepDetail,
 } from './player/events';
+export type { CaptureStatus } from './player/capture-session';
+export type { PushStatus } from './player/push-session';
 export type { CameraOptions } from './face/FaceRenderer';
 export { sharedWorkerCount } from './player/shared-model';
 export { FacePolicyError, type FacePolicyErrorCode } from './core/errors';

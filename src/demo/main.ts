@@ -114,7 +114,9 @@ player.addEventListener('frame', ({ detail: f }) => {
 });
 player.addEventListener('status', ({ detail: st }) => {
   if (st.source === 'mic') {
-    ui.source.textContent = `${st.device} · face ${Math.round(st.latency * 1000)} ms behind`;
+    const ms = (s: number) => Math.round(s * 1000);
+    ui.source.textContent = `${st.device} · face ${ms(st.latency)} ms behind`;
+    ui.source.title = `look-ahead ${ms(st.lookahead)} ms + capture ${ms(st.captureBuffer)} ms + compute ${ms(Math.max(0, st.latency - st.lookahead - st.captureBuffer))} ms`;
     hook.micLatency = st.latency;
     return;
   }
