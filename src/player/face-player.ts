@@ -487,10 +487,14 @@ export class FacePlayer extends EventTarget {
     }
   }
 
-  /** The face eases from what is on screen now to rest, on the face's (page) clock. */
+  /**
+   * The face eases from the pose due now to rest, on the face's (page) clock. The pose due, not
+   * the last one drawn: on a busy machine the display can be a frame or more behind, and an ease
+   * from a stale pose would move the lips again after they had settled.
+   */
   private easeToRest(): void {
     if (!this.rest) return;
-    this.ease = new RestEase(this.renderer.currentVertices(), this.rest, performance.now() / 1000);
+    this.ease = new RestEase(this.now()?.vertices ?? this.renderer.currentVertices(), this.rest, performance.now() / 1000);
     this.renderer.animating = true;
   }
 
