@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .conditions import CONDITIONS, HEURISTIC_GAIN, HEURISTIC_RANGE_DB, SETTLE_S, RealVoiceError, condition_audio
-from .lip_gap import is_bilabial, phone_frames, pooled, rest_measures, word_measures
+from .conditions import CONDITIONS, SETTLE_S, RealVoiceError, condition_audio
+from .lip_gap import is_bilabial, phone_frames, pooled, word_measures
 
 DEFAULT_PER_LANGUAGE = 40
 DEFAULT_MIN_SECONDS = 1.0  # the corpus keeps 0.25 s of silence at each end: at least half a second of speech
@@ -140,8 +140,7 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
     """
     from ..contract.stream import gaussian_noise, run_stream
     from ..contract.windows import frame_at
-    from .baselines import JawHeuristic
-    from .metrics import mouth_opening, mouth_vertices
+    from .scoring import Scorer
     from .sources import open_policy_on_head
 
     exclude = NOT_THEIR_LANGUAGE if exclude is None else exclude
@@ -154,37 +153,23 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
                              f"{ds.sample_rate} Hz / {ds.fps:g} fps")
     if ds.template.shape != asset.neutral.shape or not np.allclose(ds.template, asset.neutral, atol=1e-6):
         raise RealVoiceError(f"{ds.root}: its faces are on another head than {model}'s template")
-    tmpl = asset.neutral.astype(np.float64)
-    pair = mouth_vertices(asset)
-    neutral_gap = float(tmpl[pair[0], 1] - tmpl[pair[1], 1])
-    gap_of = lambda v: (mouth_opening(np.asarray(v, np.float64), pair) - neutral_gap) * 1e3
-    heuristic = JawHeuristic.for_head(asset.neutral, asset, cfg.sample_rate, cfg.fps)
-    heuristic.gain, heuristic.range_db = HEURISTIC_GAIN, HEURISTIC_RANGE_DB
-    methods = ["model"] + (["heuristic", "static"] if baselines else [])
+    scorer = Scorer(asset, cfg.sample_rate, cfg.fps, baselines)
+    methods = scorer.methods
 
     acc = {lang: {m: ([], [], []) for m in methods + ["reference"]} for lang in chosen}
     total, done = sum(len(v) for v in chosen.values()), 0
     for lang, ids in chosen.items():
         for sid in ids:
             seq = ds[sid]
-            ref_gap = gap_of(seq.vertices)
+            ref_gap = scorer.gap(seq.vertices)
             acc[lang]["reference"][0].append(utterance_measures(ref_gap, ref_gap, seq.phones, cfg.fps))
             audio = condition_audio(seq.audio, cfg.sample_rate, CONDITIONS["silence"], np.random.default_rng(0))
             res = run_stream(rt, audio, ddim_steps=ddim_steps, initial_noise_scale=initial_noise_scale,
                              noise=gaussian_noise(zlib.crc32(f"{seed}/{sid}".encode())))
             if not np.all(np.isfinite(res.frames)):
                 raise RealVoiceError(f"{model}: non-finite vertices on {sid}")
-            preds = {"model": res.frames}
-            if baselines:
-                preds["heuristic"] = heuristic.predict(audio, len(res.frames))
-                preds["static"] = np.repeat(asset.neutral[None], len(res.frames), 0)
             start = frame_at(cfg, len(seq.audio) / cfg.sample_rate + SETTLE_S)
-            for m, frames in preds.items():
-                gap = gap_of(frames)
-                per, rest, rest_gap = acc[lang][m]
-                per.append(utterance_measures(gap, ref_gap, seq.phones, cfg.fps))
-                rest.append(rest_measures(frames, tmpl, asset.lip, start))
-                rest_gap.append(gap[start:])
+            scorer.add(acc[lang], scorer.predictions(res.frames, audio), ref_gap, seq.phones, start, utterance_measures)
             done += 1
             if progress:
                 print(f"\r{ds.root.name} {split}: {done}/{total} utterances ({lang})", end="", flush=True, file=sys.stderr)

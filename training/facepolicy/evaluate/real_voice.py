@@ -51,8 +51,8 @@ from pathlib import Path
 import numpy as np
 
 from ..contract.stream import add_sampling_arguments
-from .conditions import CONDITIONS, HEURISTIC_GAIN, HEURISTIC_RANGE_DB, SETTLE_S, RealVoiceError, condition_audio
-from .lip_gap import CLOSED_MM, is_bilabial, pooled, rest_measures, silence_dynamics, word_measures
+from .conditions import CONDITIONS, SETTLE_S, RealVoiceError, condition_audio
+from .lip_gap import CLOSED_MM, is_bilabial, pooled, silence_dynamics, word_measures
 from .sources import add_source_arguments, open_policy_on_head
 
 
@@ -111,10 +111,9 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
       frame of a policy step, where a fresh diffusion sample takes over, and on the other seven).
     """
     from ..datasets.realwords import DEFAULT_ROOT, RealWordsDataset
-    from .metrics import mouth_opening, mouth_vertices
     from ..contract.stream import gaussian_noise, run_stream
     from ..contract.windows import frame_at
-    from .baselines import JawHeuristic
+    from .scoring import Scorer
 
     names = list(CONDITIONS) if conditions is None else list(conditions)
     unknown = [c for c in names if c not in CONDITIONS]
@@ -135,13 +134,8 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     ids = ids[:limit] if limit else ids
     if not ids:
         raise RealVoiceError(f"{ds.root}: no words selected (only={only!r}, limit={limit!r})")
-    tmpl = asset.neutral.astype(np.float64)
-    pair = mouth_vertices(asset)
-    neutral_gap = float(tmpl[pair[0], 1] - tmpl[pair[1], 1])
-    gap_of = lambda v: (mouth_opening(np.asarray(v, np.float64), pair) - neutral_gap) * 1e3
-    heuristic = JawHeuristic.for_head(asset.neutral, asset, cfg.sample_rate, cfg.fps)
-    heuristic.gain, heuristic.range_db = HEURISTIC_GAIN, HEURISTIC_RANGE_DB
-    methods = ["model"] + (["heuristic", "static"] if baselines else [])
+    scorer = Scorer(asset, cfg.sample_rate, cfg.fps, baselines)
+    methods, gap_of = scorer.methods, scorer.gap
 
     acc = {m: {c: ([], [], []) for c in names} for m in methods}  # per word, rest, rest gap
     ref_words, dyn, tracks = [], [], {}
@@ -171,20 +165,12 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
                              record=record, initial_noise_scale=initial_noise_scale)
             if not np.all(np.isfinite(res.frames)):
                 raise RealVoiceError(f"{model}: non-finite vertices on {sid} ({cname})")
-            preds = {"model": res.frames}
-            if baselines:
-                preds["heuristic"] = heuristic.predict(audio, len(res.frames))
-                preds["static"] = np.repeat(asset.neutral[None], len(res.frames), 0)
+            preds = scorer.predictions(res.frames, audio)
             if figure and sid in FIGURE_WORDS and cname in FIGURE_CONDITIONS:
                 tracks[(sid, cname)] = {"reference": ref_gap, **{m: gap_of(f) for m, f in preds.items() if m != "static"}}
-            for m, frames in preds.items():
-                gap = gap_of(frames)
-                per, rest, rest_gap = acc[m][cname]
-                per.append(word_measures(gap, ref_gap, seq.phones, cfg.fps))
-                rest.append(rest_measures(frames, tmpl, asset.lip, start))
-                rest_gap.append(gap[start:])
+            scorer.add({m: acc[m][cname] for m in methods}, preds, ref_gap, seq.phones, start, word_measures)
             if record:
-                dyn.append(silence_dynamics(res.steps, res.frames, tmpl, asset.lip, cfg, start))
+                dyn.append(silence_dynamics(res.steps, res.frames, scorer.template, asset.lip, cfg, start))
         if progress:
             print(f"\r{wi + 1}/{len(ids)} words", end="", flush=True)
     if progress:
