@@ -51,11 +51,18 @@ const TYPES = {
   '.md': 'text/plain; charset=utf-8',
 };
 
+/** What a CDN sends so that pages on other origins may load its files (also under COEP). */
+const CORS = {
+  'Access-Control-Allow-Origin': '*',
+  'Cross-Origin-Resource-Policy': 'cross-origin',
+};
+
 /**
  * Starts the server. `mounts` maps URL prefixes to folders; `csp` can be swapped to try another
- * policy. Resolves with the server and its base URL.
+ * policy; `cors` serves the files as a CDN does, to pages of any origin. Resolves with the server
+ * and its base URL.
  */
-export function serve({ port = 4180, host = '127.0.0.1', isolate = true, csp = CSP, mounts = {} } = {}) {
+export function serve({ port = 4180, host = '127.0.0.1', isolate = true, csp = CSP, mounts = {}, cors = false } = {}) {
   const dirs = {
     '/examples/': resolve(root, 'examples'),
     '/dist-lib/': resolve(root, 'dist-lib'),
@@ -63,7 +70,7 @@ export function serve({ port = 4180, host = '127.0.0.1', isolate = true, csp = C
     ...mounts,
   };
   const server = createServer((req, res) => {
-    const headers = { 'Content-Security-Policy': csp, 'Cache-Control': 'no-cache', ...(isolate ? ISOLATION : {}) };
+    const headers = { 'Content-Security-Policy': csp, 'Cache-Control': 'no-cache', ...(isolate ? ISOLATION : {}), ...(cors ? CORS : {}) };
     let url;
     try {
       url = decodeURIComponent((req.url ?? '/').split('?')[0]);

@@ -1,7 +1,9 @@
 import { FacePolicyError, type FacePolicyErrorCode } from '../core/errors';
 import type { BackendInfo, BackendPreference, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../core/protocol';
-// The one import of workers/ from src/: the worker bundle's entry point.
+// The one import of workers/ from src/: the worker bundle's entry point, as a constructor (a form
+// an app's bundler recognises and bundles again) and as its URL (for a library on another origin).
 import InferenceWorker from '../../workers/inference.worker.ts?worker';
+import inferenceWorkerUrl from '../../workers/inference.worker.ts?worker&url';
 import type { LoadedModel } from './model-loader';
 
 export type FramesEvent = Extract<FromWorker, { type: 'frames' }>;
@@ -83,7 +85,7 @@ export class InferenceClient {
 
   /** Starts a worker and resolves with its backend once it has built its sessions. */
   private spawn(): Promise<BackendInfo> {
-    const worker = new InferenceWorker({ name: 'facepolicy-inference' });
+    const worker = startWorker('facepolicy-inference');
     this.worker = worker;
     const ready = new Promise<BackendInfo>((resolve, reject) => {
       worker.onmessage = (e: MessageEvent<FromWorker>) => {
@@ -266,4 +268,23 @@ export class InferenceClient {
     clearInterval(this.pingTimer);
     this.worker.terminate();
   }
+}
+
+/**
+ * The inference worker. A browser starts a worker only from the page's own origin, so when the
+ * library is served from another one (a CDN), the worker is a same-origin blob: module that
+ * imports the real one: it runs with the CDN's file as its module (its import.meta.url, so its
+ * chunks and onnxruntime's files resolve there), fetched with CORS. The page's CSP must then allow
+ * `worker-src blob:` and the CDN's origin in `script-src`, `worker-src` and `connect-src`.
+ */
+function startWorker(name: string): Worker {
+  const target = new URL(inferenceWorkerUrl, location.href);
+  if (target.origin === location.origin) return new InferenceWorker({ name });
+  const boot = URL.createObjectURL(new Blob([`import ${JSON.stringify(target.href)};\n`], { type: 'text/javascript' }));
+  const worker = new Worker(boot, { type: 'module', name });
+  // The blob is needed until the worker has fetched it: its first message or error says so.
+  const revoke = () => URL.revokeObjectURL(boot);
+  worker.addEventListener('message', revoke, { once: true });
+  worker.addEventListener('error', revoke, { once: true });
+  return worker;
 }

@@ -1,10 +1,11 @@
 import { expect, test, type Page } from '@playwright/test';
-import { mkdtempSync, readdirSync, readFileSync, rmSync } from 'node:fs';
+import { createHash } from 'node:crypto';
+import { copyFileSync, mkdirSync, mkdtempSync, readdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import type { Server } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 // @ts-expect-error plain JavaScript module without declarations
-import { serve } from '../../examples/serve.mjs';
+import { CSP, serve } from '../../examples/serve.mjs';
 // @ts-expect-error plain JavaScript module without declarations
 import { serveImportMapPages } from '../../examples/cdn-page/serve.mjs';
 import { FIXTURES, fixture } from './helpers';
@@ -135,6 +136,37 @@ test('the CDN build through an import map: one module file, the page\'s three.js
   // of their own, under assets/ and ort/); three.js and its add-ons came from the page's copy.
   expect(scripts.filter((p) => p.startsWith('/dist-lib/') && !/^\/dist-lib\/(assets|ort)\//.test(p))).toEqual(['/dist-lib/index.js']);
   expect(scripts).toContain('/three/build/three.module.js');
+});
+
+test('the CDN build from another origin: the worker starts from the page\'s origin, the files come from the CDN', async ({ page }) => {
+  test.setTimeout(180_000);
+  // The "CDN": the installed package's files and three.js on another origin, with CORS headers.
+  const pkg = join(app, 'node_modules');
+  const cdn = await serve({ port: 0, isolate: false, cors: true, mounts: { '/facepolicy/': join(pkg, 'facepolicy/dist-lib'), '/three/': join(pkg, 'three') } });
+  servers.push(cdn.server);
+  // The page: examples/cdn-page with its import map naming the CDN's URLs, and the policy a page
+  // needs for that: the CDN in script-src, connect-src and worker-src (a module worker's imports
+  // are worker requests), and blob: workers (the worker's start).
+  const dir = join(work, 'cross-origin-page');
+  mkdirSync(dir, { recursive: true });
+  for (const f of ['main.js', 'style.css']) copyFileSync(join(import.meta.dirname, '../../examples/cdn-page', f), join(dir, f));
+  const map = JSON.stringify({ imports: { three: `${cdn.url}/three/build/three.module.js`, 'three/addons/': `${cdn.url}/three/examples/jsm/`, facepolicy: `${cdn.url}/facepolicy/index.js` } });
+  const html = readFileSync(join(import.meta.dirname, '../../examples/cdn-page/index.html'), 'utf8').replace(/(<script type="importmap">)[\s\S]*?(<\/script>)/, `$1${map}$2`);
+  writeFileSync(join(dir, 'index.html'), html);
+  const hash = createHash('sha256').update(map).digest('base64');
+  const csp = `${CSP.replace("script-src 'self'", `script-src 'self' ${cdn.url} 'sha256-${hash}'`)}; connect-src 'self' ${cdn.url}; worker-src 'self' blob: ${cdn.url}`;
+  const site = await serve({ port: 0, isolate: true, csp, mounts: { '/page/': dir, '/fixtures/': FIXTURES } });
+  servers.push(site.server);
+  const seen = await watch(page);
+  const fromCdn: string[] = [];
+  page.on('request', (r) => { if (r.url().startsWith(cdn.url)) fromCdn.push(new URL(r.url()).pathname); });
+  await page.goto(`${site.url}/page/`);
+  const status = await playSpeech(page);
+  await expectOneThreeAndAnimation(page, seen, status);
+  // The worker ran the CDN's file, and onnxruntime's wasm came from the CDN too.
+  expect(page.workers().some((w) => w.url().startsWith('blob:'))).toBe(true);
+  expect(fromCdn.some((p) => /^\/facepolicy\/assets\/inference\.worker-.*\.js$/.test(p))).toBe(true);
+  expect(fromCdn.some((p) => p.startsWith('/facepolicy/ort/') && p.endsWith('.wasm'))).toBe(true);
 });
 
 test('the second avatar: the ARKit weights pose a head the page builds and draws', async ({ page }) => {

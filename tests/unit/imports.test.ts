@@ -44,7 +44,8 @@ const g = await import('./g');
       .map(([from, to]) => `${from} -> ${to}`);
     expect(outside('src/core/', ['src/core/'])).toEqual([]);
     expect(outside('workers/', ['workers/', 'src/core/'])).toEqual([]);
-    expect(edges.filter(([from, to]) => from.startsWith('src/') && to.startsWith('workers/')).map(([from, to]) => `${from} -> ${to}`))
+    // (imported twice there: as the worker's constructor and as its URL)
+    expect([...new Set(edges.filter(([from, to]) => from.startsWith('src/') && to.startsWith('workers/')).map(([from, to]) => `${from} -> ${to}`))])
       .toEqual(['src/player/inference-client.ts -> workers/inference.worker.ts']);
     // Lower layers never reach up: audio, face and export know nothing of the runtime or the pages.
     for (const low of ['src/audio/', 'src/face/', 'src/export/']) expect(outside(low, ['src/core/', 'src/audio/', 'src/face/', 'src/export/'])).toEqual([]);
