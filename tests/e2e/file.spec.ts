@@ -51,7 +51,9 @@ test('a dropped WAV plays and moves the mouth in sync with the speech', async ({
   // And the screen shows each frame when its sound plays: what was on show at playback time t
   // is the model's frame at t * fps (interpolated).
   const shown = h.trace.filter((p) => p.t > 0.1 && p.t < seconds - 0.1);
-  expect(shown.length).toBeGreaterThan(2 * seconds); // sampled at 30 Hz, if the machine keeps up
+  // Sampled at each drawn frame: software GL on a busy machine draws a few a second (the frame
+  // rate is the benchmark's to measure); enough samples for a median is what this check needs.
+  expect(shown.length).toBeGreaterThanOrEqual(8);
   const frameAt = (t: number) => {
     const x = t * h.fps, i = Math.floor(x), f = x - i;
     return h.frameOpenings[i] * (1 - f) + (h.frameOpenings[i + 1] ?? h.frameOpenings[i]) * f;
