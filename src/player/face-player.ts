@@ -356,19 +356,13 @@ export class FacePlayer extends EventTarget {
   /** Drives the face from the microphone until stop(). */
   async startMic(): Promise<void> {
     await this.loaded();
-    const request = ++this.playRequest;
-    this.stop();
-    const m = this.model!.manifest;
-    // The captured audio is joined into the recording when the microphone stops.
-    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
-    const keeper = new AudioKeeper(seconds * m.sample_rate);
     try {
-      const s: MicSession = await MicSession.start(this.client!, m, this.rest!, this.ddimSteps, (st) => {
-        if (this.session === s) this.fire('status', { source: 'mic', device: s.deviceLabel, ...st });
-      }, keeper.add);
-      if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
-      this.beginLiveRecording('microphone', seconds, keeper);
-      this.setSession(s);
+      await this.startCapture(async (keeper) => {
+        const s: MicSession = await MicSession.start(this.client!, this.model!.manifest, this.rest!, this.ddimSteps, (st) => {
+          if (this.session === s) this.fire('status', { source: 'mic', device: s.deviceLabel, ...st });
+        }, keeper.add);
+        return s;
+      }, () => 'microphone');
     } catch (e) {
       throw this.fail(e, 'mic-failed', 'The microphone could not be started');
     }
@@ -389,24 +383,34 @@ export class FacePlayer extends EventTarget {
       throw this.fail(e, 'audio-unsupported', 'attach()');
     }
     await this.loaded();
-    const request = ++this.playRequest;
-    this.stop();
-    const m = this.model!.manifest;
-    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
-    const keeper = new AudioKeeper(seconds * m.sample_rate);
     try {
-      const s: AttachSession = await AttachSession.start(checked, this.client!, m, this.rest!, this.ddimSteps, {
-        monitor: opts.monitor,
-        onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'attach', device: s.sourceLabel, ...st }); },
-        onAudio: keeper.add,
-        onEnded: () => { if (this.session === s) this.endSession('ended'); },
-      });
-      if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
-      this.beginLiveRecording(s.sourceLabel || 'attached audio', seconds, keeper);
-      this.setSession(s);
+      await this.startCapture(async (keeper) => {
+        const s: AttachSession = await AttachSession.start(checked, this.client!, this.model!.manifest, this.rest!, this.ddimSteps, {
+          monitor: opts.monitor,
+          onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'attach', device: s.sourceLabel, ...st }); },
+          onAudio: keeper.add,
+          onEnded: () => { if (this.session === s) this.endSession('ended'); },
+        });
+        return s;
+      }, (s) => s.sourceLabel || 'attached audio');
     } catch (e) {
       throw this.fail(e, 'audio-unsupported', 'The audio could not be attached');
     }
+  }
+
+  /**
+   * A captured live session (the microphone, an attached source) in place of what played: the last
+   * request wins, and the captured sound is kept (joined into the recording when the session ends).
+   */
+  private async startCapture<S extends CaptureSession>(start: (keeper: AudioKeeper) => Promise<S>, label: (s: S) => string): Promise<void> {
+    const request = ++this.playRequest;
+    this.stop();
+    const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
+    const keeper = new AudioKeeper(seconds * this.model!.manifest.sample_rate);
+    const s = await start(keeper);
+    if (request !== this.playRequest) return void s.stop(); // something else was asked for meanwhile
+    this.beginLiveRecording(label(s), seconds, keeper);
+    this.setSession(s);
   }
 
   /**
