@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ddim-steps", type=int, default=None, help="DDIM step count written to the manifest")
     p.add_argument("--initial-noise-scale", type=float, default=None,
                    help="standard deviation of DDIM's starting sample written to the manifest (default 1)")
+    p.add_argument("--closure-guidance", type=float, nargs=2, metavar=("FROM", "TO"), default=None,
+                   help="ship closure guidance (docs/model-contract.md 6a): the viseme head as a fourth graph, the "
+                        "sealed-lips pose, and this strength range on its /p b m/ probability")
     p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--training-info", default=None,
@@ -72,16 +75,26 @@ def run(args) -> int:
     if args.training_info and not info_file.is_file():
         raise SystemExit(f"export: {info_file}: no such training-info file")
     info = json.loads(info_file.read_text()) if info_file is not None and info_file.is_file() else None
+    closure = None
+    if args.closure_guidance:
+        from .closure import ClosureRange
+
+        try:
+            closure = ClosureRange(*args.closure_guidance)
+        except ValueError as exc:
+            raise SystemExit(f"export: --closure-guidance: {exc}") from exc
     out = export_model(model, template, args.out, trained=trained, golden_audio=golden_audio,
-                       seed=args.seed, training=info)
+                       seed=args.seed, training=info, closure=closure)
     print(f"exported {out}")
     return 0
 
 
 def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
-                 seed: int = 0, training: dict | None = None) -> Path:
+                 seed: int = 0, training: dict | None = None, closure=None) -> Path:
     """Exports `model` (whose large parameters are rounded to float16 in place, except a Whisper
-    encoder's that it was trained with on an int8 grid, `whisper_int8`) to the folder `out`."""
+    encoder's that it was trained with on an int8 grid, `whisper_int8`) to the folder `out`, with
+    closure guidance when `closure` (a closure.ClosureRange) is given."""
+    from .closure import POSE_FILE, sealed_lips_pose, write_pose
     from ..model.rounding import round_parameters_to_half
 
     out = Path(out)
@@ -110,9 +123,12 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         int8_audio = model.cfg.audio_encoder == "whisper" and model.cfg.whisper_int8
         # The int8-grid weights stay as trained: float16 rounding would move them off the grid.
         round_parameters_to_half(model, keep=model.audio_encoder.whisper if int8_audio else None)
-        export_graphs(model, tmp, int8_audio)
-        golden = write_golden(model, tmp, seed, golden_audio)
-        manifest = build_manifest(model.cfg, graph_specs(model.cfg), template, tmp, trained, golden, training, OPSET)
+        export_graphs(model, tmp, int8_audio, closure=closure is not None)
+        if closure is not None:
+            write_pose(tmp / POSE_FILE, sealed_lips_pose(template))
+        golden = write_golden(model, tmp, seed, golden_audio, closure)
+        manifest = build_manifest(model.cfg, graph_specs(model.cfg, closure is not None), template, tmp, trained, golden,
+                                  training, OPSET, closure)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         replace_folder(tmp, out)
     except BaseException:

@@ -53,8 +53,11 @@ class GoldenWriter:
         (self.folder / "index.json").write_text(json.dumps(self.index, indent=1) + "\n")
 
 
-def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> dict:
-    """Writes <folder>/golden/ (module docstring); returns the manifest's `golden` block."""
+def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closure=None) -> dict:
+    """Writes <folder>/golden/ (module docstring); returns the manifest's `golden` block. With
+    `closure` (a ClosureRange; the pose file already in `folder`), the closure graph has a case
+    and the stream runs guided."""
+    from .closure import GRAPH as CLOSURE_GRAPH, POSE_FILE, read_pose
     cfg = model.cfg
     rng = np.random.default_rng(seed)
     g = GoldenWriter(folder / "golden")
@@ -67,23 +70,28 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None) -> di
     states = (tmpl[None] + rng.standard_normal((cfg.n_obs, cfg.vertex_count, 3)).astype(np.float32) * 0.002).astype(np.float32)
     noisy = rng.standard_normal((cfg.horizon, cfg.action_channels)).astype(np.float32)
     timestep = np.array([cfg.train_timesteps // 2], np.int64)
-    torch_rt = TorchRuntime(model)
+    pose = read_pose(folder / POSE_FILE, cfg.vertex_count) if closure is not None else None
+    torch_rt = TorchRuntime(model, closure, pose)
     feats = torch_rt.encode_audio(window)[None]
     obs = torch_rt.observe(states, feats[0])[None]
     eps = torch_rt.predict_noise(noisy, int(timestep[0]), obs[0])[None]
     calls = {"audio_encoder": ({"audio": window[None]}, {"audio_features": feats}),
              "perception": ({"states": states[None], "audio_features": feats}, {"observation": obs}),
              "denoiser": ({"noisy_actions": noisy[None], "timestep": timestep, "observation": obs}, {"noise": eps})}
+    if closure is not None:
+        calls[CLOSURE_GRAPH] = ({"audio_features": feats}, {"closure": torch_rt.closure(feats[0])[None]})
     cases = {graph: {side: {k: g.add(f"{graph}/{k}", v) for k, v in tensors.items()}
                      for side, tensors in zip(("inputs", "outputs"), io)} for graph, io in calls.items()}
 
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
     # Each step's emitted frames are not stored apart (the model folder has a size budget).
-    runtime = OnnxRuntime(folder, 1, torch_rt.contract, tmpl, {g: s["file"] for g, s in graph_specs(cfg).items()})
+    runtime = OnnxRuntime(folder, 1, torch_rt.contract, tmpl,
+                          {g: s["file"] for g, s in graph_specs(cfg, closure is not None).items()}, POSE_FILE)
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
     steps = [{"c": s["c"], "audio_window_start": int(audio_window_start(cfg, s["c"])),
-              **{k: g.add(f"stream/step{i}/{k}", s[k]) for k in STEP_TENSORS}} for i, s in enumerate(result.steps)]
+              **{k: g.add(f"stream/step{i}/{k}", s[k]) for k in STEP_TENSORS + ("closure",) if k in s}}
+             for i, s in enumerate(result.steps)]
     stream = {"audio": g.add("stream/audio", clip), "n_frames": int(result.frames.shape[0]),
               "ddim_steps": cfg.ddim_steps, "noise_scale": cfg.initial_noise_scale, "steps": steps,
               "frames": g.add("stream/frames", result.frames), "clamped_actions": result.clamped_actions}

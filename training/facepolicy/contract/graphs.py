@@ -1,4 +1,4 @@
-"""The three ONNX graphs of a model folder: their tensor specs (the manifest's `graphs` block)
+"""The ONNX graphs of a model folder (three, and the closure detector when the model has guidance): their tensor specs (the manifest's `graphs` block)
 and their export from the PyTorch model, large weights stored as float16 (and a Whisper
 encoder's as int8) by onnx_weights."""
 from __future__ import annotations
@@ -8,14 +8,14 @@ from pathlib import Path
 OPSET = 17
 
 
-def graph_specs(cfg) -> dict:
-    """Tensor names, shapes ('batch' = dynamic) and dtypes of the three graphs."""
+def graph_specs(cfg, closure: bool = False) -> dict:
+    """Tensor names, shapes ('batch' = dynamic) and dtypes of the graphs (with `closure`, the fourth)."""
     def tensor(name, *shape, dtype="float32"):
         return {"name": name, "shape": ["batch", *shape], "dtype": dtype}
 
     features = tensor("audio_features", cfg.horizon, cfg.audio_dim)
     observation = tensor("observation", cfg.horizon, cfg.obs_dim)
-    return {
+    specs = {
         "audio_encoder": {"file": "audio_encoder.onnx", "inputs": [tensor("audio", cfg.audio_window)],
                           "outputs": [features]},
         "perception": {"file": "perception.onnx",
@@ -26,6 +26,9 @@ def graph_specs(cfg) -> dict:
                                 tensor("timestep", dtype="int64"), observation],
                      "outputs": [tensor("noise", cfg.horizon, cfg.action_channels)]},
     }
+    if closure:
+        specs["closure"] = {"file": "closure.onnx", "inputs": [features], "outputs": [tensor("closure", cfg.horizon)]}
+    return specs
 
 
 def _graph_module(model, method: str):
@@ -43,8 +46,8 @@ def _graph_module(model, method: str):
     return Graph().eval()
 
 
-def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
-    """Writes the three graphs; their large weights are stored as float16 (see onnx_weights),
+def export_graphs(model, folder: Path, int8_audio: bool = False, closure: bool = False) -> None:
+    """Writes the graphs (with `closure`, the closure detector too); their large weights are stored as float16 (see onnx_weights),
     which requires the model's parameters to be rounded to float16 already (export_model does),
     and with `int8_audio` the audio encoder's int8-grid weights as int8."""
     import torch
@@ -53,13 +56,15 @@ def export_graphs(model, folder: Path, int8_audio: bool = False) -> None:
     from .onnx_weights import store_initializers_as_half, store_initializers_as_int8
 
     cfg = model.cfg
-    specs = graph_specs(cfg)
+    specs = graph_specs(cfg, closure)
     b = 2  # a batch of 2 keeps the exporter from baking a batch of 1 into the GRU
     examples = {
         "audio_encoder": ("encode_audio", (torch.randn(b, cfg.audio_window) * 0.1,)),
         "perception": ("observe", (model.template.expand(b, cfg.n_obs, -1, -1).contiguous(), torch.randn(b, cfg.horizon, cfg.audio_dim))),
         "denoiser": ("predict_noise", (torch.randn(b, cfg.horizon, cfg.action_channels), torch.tensor([cfg.train_timesteps - 1, 1]), torch.randn(b, cfg.horizon, cfg.obs_dim))),
     }
+    if closure:
+        examples["closure"] = ("detect_closure", (torch.randn(b, cfg.horizon, cfg.audio_dim),))
     for name, (method, inputs) in examples.items():
         spec = specs[name]
         names_in = [t["name"] for t in spec["inputs"]]

@@ -1,8 +1,9 @@
 """manifest.json: written by the exporter, read here exactly as the browser reads it
 (docs/model-contract.md §2). The `config` block is provenance only: nothing here reads it.
 
-Schema 2 is written; schema 1 (models/default) is still read: its `scheduler.default_steps` is
-the step count, and its look-ahead is computed from the windows."""
+Schema 3 is written; schemas 1 (models/default) and 2 are still read: schema 1's
+`scheduler.default_steps` is the step count, and its look-ahead is computed from the windows.
+Schema 3 added the optional closure guidance (closure.py)."""
 from __future__ import annotations
 
 import hashlib
@@ -10,17 +11,18 @@ import json
 import math
 import re
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from urllib.parse import unquote
 
 import numpy as np
 
 from . import windows as W
+from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange
 from .ddim import FINAL_ALPHAS_CUMPROD, alphas_cumprod, ddim_timesteps
 
-SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 GRAPHS = ("audio_encoder", "perception", "denoiser")
 MAX_DDIM_STEPS_LISTED = 20
 
@@ -58,6 +60,7 @@ class Contract:
     ddim_steps: int
     initial_noise_scale: float
     timesteps: dict[int, list[int]] = field(default_factory=dict)  # K -> [t_0 .. t_{K-1}] as listed
+    closure: ClosureRange | None = None  # closure guidance (schema 3), when the model has it
     # Python-only ablations of the report (never in a manifest: those models are not exportable).
     representation: str = "action"
     decoder: str = "diffusion"
@@ -116,6 +119,8 @@ class Contract:
         if c.n_obs < 1 or c.n_act < 1 or c.n_obs - 1 + c.n_act > c.horizon:
             raise ManifestError(f"{where}: fields windows.n_obs ({c.n_obs}) and windows.n_act ({c.n_act}) do not fit "
                                 f"windows.horizon ({c.horizon}); re-export the model")
+        if version >= 3 and f.get("closure", dict, optional=True) is not None:
+            c = replace(c, closure=_closure_range(f, c, where))
         if version >= 2:
             lookahead = f.get("windows.lookahead_samples", int)
             if lookahead != c.lookahead_samples:
@@ -129,6 +134,24 @@ class Contract:
         """The contract a model.config.ModelConfig exports to (for the PyTorch runtime)."""
         same = {f.name: getattr(cfg, f.name) for f in fields(cls) if hasattr(cfg, f.name)}  # the config's names are ours
         return cls(**same, alphas_cumprod=alphas_cumprod(cfg.train_timesteps), final_alphas_cumprod=FINAL_ALPHAS_CUMPROD)
+
+
+def _closure_range(f: "_Fields", c: Contract, where: str) -> ClosureRange:
+    """The closure block's guidance range, its graph and pose checked against the model's shapes."""
+    if f.get("closure.graph", str) != CLOSURE_GRAPH:
+        raise ManifestError(f"{where}: field closure.graph is {f.m['closure']['graph']!r}, expected {CLOSURE_GRAPH!r}")
+    f.get(f"graphs.{CLOSURE_GRAPH}.file", str)
+    shape = [f.get(f"closure.pose.shape.{i}", int) for i in range(2)]
+    if shape != [c.vertex_count, 4] or len(f.m["closure"]["pose"]["shape"]) != 2:
+        raise ManifestError(f"{where}: field closure.pose.shape is {f.m['closure']['pose']['shape']!r}, expected "
+                            f"[{c.vertex_count}, 4]; re-export the model")
+    if f.get("closure.pose.dtype", str) != "float32":
+        raise ManifestError(f"{where}: field closure.pose.dtype is {f.m['closure']['pose']['dtype']!r}, expected 'float32'")
+    lo = f.get("closure.from", float, minimum=0.0, maximum=1.0)
+    hi = f.get("closure.to", float, minimum=0.0, maximum=1.0)
+    if not lo < hi:
+        raise ManifestError(f"{where}: fields closure.from ({lo}) and closure.to ({hi}) need from < to")
+    return ClosureRange(lo, hi)
 
 
 _KINDS = {int: "an integer", float: "a number", str: "a string", dict: "an object", list: "a list", bool: "true or false"}
@@ -258,6 +281,9 @@ def model_files(manifest: dict, folder: Path, where: str) -> dict[str, Path]:
     f = _Fields(manifest, where)
     named = {f"graphs.{g}.file": f.get(f"graphs.{g}.file", str) for g in GRAPHS}
     named["template.file"] = f.get("template.file", str)
+    if f.get("closure", dict, optional=True) is not None:
+        named[f"graphs.{CLOSURE_GRAPH}.file"] = f.get(f"graphs.{CLOSURE_GRAPH}.file", str)
+        named["closure.pose.file"] = f.get("closure.pose.file", str)
     if f.get("golden", dict, optional=True) is not None:
         named["golden.file"] = f.get("golden.file", str)
     out = {k: resolve_model_file(folder, v, k, where) for k, v in named.items()}
@@ -309,6 +335,11 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
         for g in GRAPHS:
             if manifest["graphs"][g]["file"] not in files:
                 raise ManifestError(f"{path}: graph file of {g} is not covered by the manifest's hashes")
+        if "closure" in manifest:
+            for what, name in (("closure graph", manifest["graphs"][CLOSURE_GRAPH]["file"]),
+                               ("closure pose", manifest["closure"]["pose"]["file"])):
+                if name not in files:
+                    raise ManifestError(f"{path}: the {what} file {name} is not covered by the manifest's hashes")
         template = paths["template.file"]
         if not template.is_file():
             raise ManifestError(f"{path}: field template.file names {template_name}, which is missing from {folder}")
@@ -321,9 +352,11 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
 
 
 def build_manifest(cfg, graphs: dict, template, folder: Path, trained: bool, golden: dict, training: dict | None,
-                   opset: int) -> dict:
-    """The schema-2 manifest of an export of a model with config `cfg` into `folder` (every file
-    but the manifest already written there)."""
+                   opset: int, closure: ClosureRange | None = None) -> dict:
+    """The schema-3 manifest of an export of a model with config `cfg` into `folder` (every file
+    but the manifest already written there), with closure guidance when `closure` is given."""
+    from .closure import manifest_block
+
     c = Contract.from_config(cfg)
     manifest = {
         "schema_version": SCHEMA_VERSION,
@@ -368,6 +401,7 @@ def build_manifest(cfg, graphs: dict, template, folder: Path, trained: bool, gol
         "template": {"file": "template.glb", "mesh": "head", "sha256": sha256_file(folder / "template.glb")},
         "regions": {"lip": [int(i) for i in template.lip], "upper_face": [int(i) for i in template.upper_face]},
         "golden": golden,
+        **({"closure": manifest_block(closure, c.vertex_count)} if closure else {}),
         "config": cfg.to_dict(),  # provenance: the training-side config, read by no runtime
     }
     if training is not None:

@@ -3,20 +3,23 @@ exported ONNX graphs on onnxruntime, read through their manifest as the browser 
 the PyTorch model (evaluation of checkpoints, the golden vectors' single calls)."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange, read_pose
 from .manifest import GRAPHS, Contract, ManifestError, read_manifest
 
 
 class OnnxRuntime:
-    """The three ONNX graphs of a model folder (onnxruntime, CPU), read through its manifest; or,
-    with `contract`, `template` and `files` given, graphs that have no manifest yet (while an
-    export writes its golden vectors)."""
+    """The ONNX graphs of a model folder (onnxruntime, CPU), read through its manifest; or, with
+    `contract`, `template` and `files` given (and `pose_file` for a contract with closure
+    guidance), graphs that have no manifest yet (while an export writes its golden vectors)."""
 
     def __init__(self, folder: str | Path, threads: int = 2, contract: Contract | None = None,
-                 template: np.ndarray | None = None, files: dict[str, str] | None = None):
+                 template: np.ndarray | None = None, files: dict[str, str] | None = None,
+                 pose_file: str | None = None):
         import onnxruntime as ort
 
         from ..template import load_template
@@ -39,12 +42,16 @@ class OnnxRuntime:
             if template.shape != (contract.vertex_count, 3):
                 raise ManifestError(f"{folder}: template has {template.shape[0]} vertices, model expects {contract.vertex_count}")
             files = {g: self.manifest["graphs"][g]["file"] for g in GRAPHS}
+            if contract.closure is not None:
+                files[CLOSURE_GRAPH] = self.manifest["graphs"][CLOSURE_GRAPH]["file"]
+                pose_file = self.manifest["closure"]["pose"]["file"]
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         self.folder, self.contract, self.template = folder, contract, np.asarray(template, np.float32)
+        self.closure_pose = read_pose(folder / pose_file, contract.vertex_count) if contract.closure else None
         self.sessions = {}
-        for g in GRAPHS:
+        for g in GRAPHS + ((CLOSURE_GRAPH,) if contract.closure else ()):
             try:
                 self.sessions[g] = ort.InferenceSession(str(folder / files[g]), opts, providers=["CPUExecutionProvider"])
             except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types: name the file
@@ -65,13 +72,20 @@ class OnnxRuntime:
         return self._run("denoiser", noisy_actions=noisy.astype(np.float32), timestep=np.array(t, np.int64),
                          observation=obs.astype(np.float32))
 
+    def closure(self, features: np.ndarray) -> np.ndarray:
+        return self._run(CLOSURE_GRAPH, audio_features=features.astype(np.float32))
+
 
 class TorchRuntime:
-    """A model.face_policy.FacePolicy behind the same interface, on the contract its config exports to."""
+    """A model.face_policy.FacePolicy behind the same interface, on the contract its config exports
+    to; with `closure` (a guidance range) and `closure_pose` ((V, 4), closure.sealed_lips_pose), guided."""
 
-    def __init__(self, model):
+    def __init__(self, model, closure: ClosureRange | None = None, closure_pose: np.ndarray | None = None):
+        if (closure is None) != (closure_pose is None):
+            raise ValueError("closure guidance needs both a range and a pose")
         self.model = model.eval()
-        self.contract = Contract.from_config(model.cfg)
+        self.contract = replace(Contract.from_config(model.cfg), closure=closure)
+        self.closure_pose = closure_pose
         self.template = model.template.cpu().numpy()
 
     def _call(self, method: str, *arrays) -> np.ndarray:
@@ -88,6 +102,9 @@ class TorchRuntime:
 
     def predict_noise(self, noisy, step, obs):
         return self._call("predict_noise", noisy, np.array(step, np.int64), obs)
+
+    def closure(self, features):
+        return self._call("detect_closure", features)
 
     def predict_clean(self, noisy, step, obs):
         return self._call("predict_clean", noisy, np.array(step, np.int64), obs)

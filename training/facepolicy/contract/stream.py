@@ -10,6 +10,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import actions as A
+from .closure import ClosureRange, guide_frames
 from .ddim import ddim_sample
 from .manifest import Contract
 from .windows import audio_window, executed_rows, frames_for_samples, policy_steps
@@ -24,6 +25,9 @@ class PolicyRuntime(Protocol):
     def observe(self, states: np.ndarray, features: np.ndarray) -> np.ndarray: ...  # (N_obs,V,3),(H,A) -> (H,obs)
 
     def predict_noise(self, noisy: np.ndarray, t: int, obs: np.ndarray) -> np.ndarray: ...  # (H,C) -> (H,C)
+
+    # Only where contract.closure is set (closure guidance, closure.py):
+    # closure(features) (H, A) -> (H,) probabilities; closure_pose (V, 4).
 
 
 @dataclass
@@ -41,14 +45,23 @@ def gaussian_noise(seed: int) -> Noise:
     return lambda step, shape: rng.standard_normal(shape, dtype=np.float32)
 
 
+MODEL_CLOSURE = "model"  # closure guidance as the model declares it (none if it has none)
+
+
 class PolicyStream:
     """Incremental form of the loop: feed audio as it arrives, collect frames as they are made.
-    ddim_steps and initial_noise_scale default to the contract's (the manifest's scheduler)."""
+    ddim_steps and initial_noise_scale default to the contract's (the manifest's scheduler);
+    closure: the model's guidance (MODEL_CLOSURE), None for none, or another ClosureRange."""
 
     def __init__(self, runtime: PolicyRuntime, ddim_steps: int | None = None, noise: Noise | None = None,
-                 record: bool = False, initial_noise_scale: float | None = None):
+                 record: bool = False, initial_noise_scale: float | None = None,
+                 closure: ClosureRange | str | None = MODEL_CLOSURE):
         self.rt, self.contract = runtime, runtime.contract
         c = self.contract
+        self.closure = c.closure if closure == MODEL_CLOSURE else closure
+        if self.closure is not None and c.closure is None:
+            raise ValueError("closure guidance asked for, but this model has no closure detector "
+                             "(export it with --closure-guidance)")
         self.ddim_steps = ddim_steps or c.ddim_steps
         self.initial_noise_scale = c.initial_noise_scale if initial_noise_scale is None else initial_noise_scale
         self.timesteps = c.timesteps_for(self.ddim_steps)
@@ -88,10 +101,15 @@ class PolicyStream:
             s = A.frame_norms(executed) / c.eps
             self.clamped += int(np.sum(s > A.max_scaled_norm(c.beta)))
             frames = A.accumulate(self.history[-1], executed, self.template, c.eps, c.beta, c.leak, strict=False)
+        closure = None
+        if self.closure is not None:
+            closure = np.asarray(rt.closure(features), np.float32)
+            frames = guide_frames(frames, closure[executed_rows(c)], rt.closure_pose, self.closure.lo, self.closure.hi)
         if self.record:
             self.steps.append({"c": self.c, "audio_window": window, "audio_features": features,
                                "states": self.history.copy(), "observation": obs, "noise": noise,
-                               "actions": sample, "frames": frames})
+                               "actions": sample, "frames": frames,
+                               **({"closure": closure} if closure is not None else {})})
         self.history = np.concatenate([self.history, frames])[-c.n_obs:]
         self.c += c.n_act
         self.step_index += 1
@@ -107,7 +125,7 @@ def add_sampling_arguments(p) -> None:
 
 def run_stream(runtime: PolicyRuntime, audio: np.ndarray, ddim_steps: int | None = None, noise: Noise | None = None,
                record: bool = False, n_frames: int | None = None,
-               initial_noise_scale: float | None = None) -> StreamResult:
+               initial_noise_scale: float | None = None, closure: ClosureRange | str | None = MODEL_CLOSURE) -> StreamResult:
     """Animate a whole clip: T = ceil(len * fps / sr) frames, x^0 = template, then policy steps
     until x^{T-1} exists; audio past the end is silence."""
     audio = np.asarray(audio, np.float32)
@@ -117,7 +135,7 @@ def run_stream(runtime: PolicyRuntime, audio: np.ndarray, ddim_steps: int | None
         raise ValueError("audio contains NaN or infinite samples")
     t = n_frames or frames_for_samples(runtime.contract, len(audio))
     loop = PolicyStream(runtime, ddim_steps=ddim_steps, noise=noise, record=record,
-                        initial_noise_scale=initial_noise_scale)
+                        initial_noise_scale=initial_noise_scale, closure=closure)
     out = [loop.template[None]]
     for _ in range(policy_steps(runtime.contract, t)):
         out.append(loop.step(audio))

@@ -3,9 +3,13 @@ through the manifest) or a training checkpoint (the PyTorch model, EMA weights).
 the same reference streaming loop."""
 from __future__ import annotations
 
+import copy
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from ..contract.stream import MODEL_CLOSURE
 
 
 def add_source_arguments(p) -> None:
@@ -13,6 +17,54 @@ def add_source_arguments(p) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", help="exported model folder (its ONNX graphs on onnxruntime)")
     src.add_argument("--checkpoint", help="training checkpoint (the PyTorch model, EMA weights)")
+
+
+def add_closure_arguments(p) -> None:
+    """--closure-guidance FROM TO | --no-closure-guidance (argparse; default: the model's own)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--closure-guidance", type=float, nargs=2, metavar=("FROM", "TO"), default=None,
+                   help="pull the lips shut where the viseme head's /p b m/ probability p is high: strength "
+                        "clamp((p - FROM) / (TO - FROM), 0, 1) (default: the model's own setting)")
+    g.add_argument("--no-closure-guidance", action="store_true", help="run without closure guidance")
+
+
+def closure_choice(args):
+    """The loop's closure setting from add_closure_arguments' flags: MODEL_CLOSURE, None or a range."""
+    from ..contract.closure import ClosureRange
+
+    if getattr(args, "no_closure_guidance", False):
+        return None
+    if getattr(args, "closure_guidance", None):
+        lo, hi = args.closure_guidance
+        try:
+            return ClosureRange(lo, hi)
+        except ValueError as exc:
+            raise SystemExit(f"--closure-guidance {lo:g} {hi:g}: {exc}") from exc
+    return MODEL_CLOSURE
+
+
+def with_closure(runtime, asset, closure):
+    """`runtime` with closure guidance set (closure_choice's value): a checkpoint gets the
+    sealed-lips pose of `asset`; an exported model must carry its own detector and pose."""
+    if closure == MODEL_CLOSURE:
+        return runtime
+    from ..contract.closure import sealed_lips_pose
+    from .conditions import RealVoiceError
+
+    out = copy.copy(runtime)
+    out.contract = replace(runtime.contract, closure=closure)
+    if closure is not None and getattr(runtime, "closure_pose", None) is None:
+        if not hasattr(runtime, "model"):
+            raise RealVoiceError(f"{runtime.folder}: this model has no closure detector; re-export it with "
+                                 "--closure-guidance FROM TO")
+        out.closure_pose = sealed_lips_pose(asset)
+    return out
+
+
+def guidance_of(runtime) -> list[float] | None:
+    """[from, to] of the closure guidance a runtime runs with (for result files), or None."""
+    c = runtime.contract.closure
+    return None if c is None else [c.lo, c.hi]
 
 
 def open_policy(source: str | Path, threads: int = 1):
@@ -33,8 +85,9 @@ def open_policy(source: str | Path, threads: int = 1):
     raise FileNotFoundError(f"{source}: neither an exported model folder nor a checkpoint file")
 
 
-def open_policy_on_head(source: str | Path, template: str | Path | None, threads: int):
-    """(runtime, template asset, kind) for an exported model folder or a training checkpoint."""
+def open_policy_on_head(source: str | Path, template: str | Path | None, threads: int, closure=MODEL_CLOSURE):
+    """(runtime, template asset, kind) for an exported model folder or a training checkpoint,
+    with closure guidance as `closure` (closure_choice) says."""
     from ..template import SHIPPED_TEMPLATE, load_template
     from .conditions import RealVoiceError
 
@@ -54,4 +107,4 @@ def open_policy_on_head(source: str | Path, template: str | Path | None, threads
     if asset.neutral.shape != runtime.template.shape or not np.allclose(asset.neutral, runtime.template, atol=1e-6):
         raise RealVoiceError(f"{source}: its template is not the head in {asset.path}; pass template= the folder "
                              "it was trained on")
-    return runtime, asset, kind
+    return with_closure(runtime, asset, closure), asset, kind

@@ -15,7 +15,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ..animation.visemes import VISEME_ID
 from ..contract import actions as A
+from ..contract.closure import VISEME as CLOSURE_VISEME
 from ..contract.ddim import alphas_cumprod
 from ..contract.windows import feature_positions
 from .config import ModelConfig
@@ -46,7 +48,7 @@ class FacePolicy(nn.Module):
                                           cfg.kernel_size, cfg.n_groups, cfg.step_embed_dim, cfg.cond_dim)
         self.viseme_head = nn.Linear(cfg.audio_dim, cfg.n_visemes)
 
-    # --- the three exported graphs -----------------------------------------------------------
+    # --- the exported graphs -----------------------------------------------------------
     def encode_audio(self, audio: torch.Tensor) -> torch.Tensor:
         return self.audio_encoder(audio)
 
@@ -60,6 +62,11 @@ class FacePolicy(nn.Module):
         a = self.acp[step].view(-1, 1, 1)
         x0 = self.denoiser(noisy, step, obs)
         return (noisy - a.sqrt() * x0) / (1 - a).sqrt()
+
+    def detect_closure(self, audio_features: torch.Tensor) -> torch.Tensor:
+        """(B, H, A) -> (B, H): the viseme head's probability of sealed lips (/p b m/), the optional
+        fourth graph that closure guidance reads (contract/closure.py)."""
+        return torch.softmax(self.viseme_head(audio_features), dim=-1)[..., VISEME_ID[CLOSURE_VISEME]]
 
     # --- training ------------------------------------------------------------------------------
     def forward(self, batch: dict[str, torch.Tensor], viseme_weight: float = 0.0) -> dict[str, torch.Tensor]:
