@@ -6,10 +6,14 @@ import { StreamWindows } from './windows';
  * The model contract (docs/model-contract.md), as the browser reads it. Everything the runtime
  * knows about a model comes from here; `validateManifest` refuses anything inconsistent before a
  * single graph is loaded, so a bad export fails with a message instead of a garbled face.
- * Versions 1 and 2 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
- * `windows.lookahead_samples`). The `config` block is provenance only: nothing here reads it.
+ * Versions 1, 2 and 3 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
+ * `windows.lookahead_samples`), and version 3's optional closure guidance when the model has it.
+ * The `config` block is provenance only: nothing here reads it.
  */
-export const SCHEMA_VERSIONS_READ = [1, 2];
+export const SCHEMA_VERSIONS_READ = [1, 2, 3];
+
+/** The first schema version that may carry closure guidance (contract section 6a). */
+export const CLOSURE_SCHEMA_VERSION = 3;
 
 export interface TensorSpec {
   name: string;
@@ -56,11 +60,29 @@ export interface Manifest {
     initial_noise_scale?: number;
     timesteps: Record<string, number[]>;
   };
-  graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec };
+  graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec; closure?: GraphSpec };
+  /** Closure guidance (schema 3, optional): present exactly when `graphs.closure` is. */
+  closure?: ClosureSpec;
   template: { file: string; mesh: string; sha256?: string };
   regions: { lip: number[]; upper_face: number[] };
   golden?: { file: string };
   files: Record<string, string>;
+}
+
+/**
+ * The closure detector and the sealed-lips pose of contract section 6a. After each step's frames
+ * are accumulated, frame j is pulled toward the pose by g = clamp((p - from) / (to - from), 0, 1)
+ * times each vertex's weight, p being the detector's probability for that frame's horizon row.
+ */
+export interface ClosureSpec {
+  graph: 'closure';
+  /** Per vertex the sealed position (x, y, z, metres) and a weight in [0, 1]: [vertex_count, 4] float32. */
+  pose: { file: string; dtype: 'float32'; shape: [number, number] };
+  from: number;
+  to: number;
+  /** Provenance: which viseme class the detector hears, how the pose and weights were made. */
+  viseme?: string;
+  method?: string;
 }
 
 /** The tensor names the streaming loop feeds and reads (fixed by the contract, not the model). */
@@ -70,8 +92,49 @@ export const TENSORS = {
   denoiser: { inputs: ['noisy_actions', 'timestep', 'observation'], outputs: ['noise'] },
 } as const;
 
+/** The optional closure detector's tensors (schema 3). */
+export const CLOSURE_TENSORS = { inputs: ['audio_features'], outputs: ['closure'] } as const;
+
+/** The graphs every model has. */
 export type GraphName = keyof typeof TENSORS;
 export const GRAPH_NAMES = Object.keys(TENSORS) as GraphName[];
+/** Every graph a model may have: the three, and the closure detector of a guided model. */
+export type AnyGraphName = GraphName | 'closure';
+
+/** The tensors of every graph a model may have. */
+export const GRAPH_TENSORS: Record<AnyGraphName, { inputs: readonly string[]; outputs: readonly string[] }> = { ...TENSORS, closure: CLOSURE_TENSORS };
+
+/** The graphs of one model, in load order: the three, then `closure` when the model has it. */
+export function modelGraphNames(m: Manifest): AnyGraphName[] {
+  return m.graphs.closure ? [...GRAPH_NAMES, 'closure'] : [...GRAPH_NAMES];
+}
+
+/** One file a model needs before it runs: which field names it, its sha256, and what it is. */
+export interface ModelFile {
+  /** A graph's name, `template`, or `closure_pose`. */
+  key: AnyGraphName | 'template' | 'closure_pose';
+  /** The manifest field that names the file (for error messages). */
+  field: string;
+  file: string;
+  sha256: string;
+  /** Graph files get the graph size limit, the others the plain file limit. */
+  graph: boolean;
+}
+
+/**
+ * Every file a validated manifest's model needs at load time (not the golden vectors): the
+ * graphs, the template, and a guided model's closure.onnx and closure.bin. The loader fetches
+ * and hash-checks exactly these, and keeps exactly these in Cache Storage.
+ */
+export function modelFiles(m: Manifest): ModelFile[] {
+  const out: ModelFile[] = modelGraphNames(m).map((g) => {
+    const file = m.graphs[g]!.file;
+    return { key: g, field: `graphs.${g}.file`, file, sha256: m.files[file], graph: true };
+  });
+  out.push({ key: 'template', field: 'template.file', file: m.template.file, sha256: templateSha256(m), graph: false });
+  if (m.closure) out.push({ key: 'closure_pose', field: 'closure.pose.file', file: m.closure.pose.file, sha256: m.files[m.closure.pose.file], graph: false });
+  return out;
+}
 
 /** Checks a parsed manifest.json; throws a FacePolicyError listing every problem found. */
 export function validateManifest(raw: unknown, url: string): Manifest {
@@ -83,7 +146,7 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   }
   if (!SCHEMA_VERSIONS_READ.includes(m.schema_version)) {
     throw new FacePolicyError('manifest-invalid',
-      `${url} has schema_version ${JSON.stringify(m.schema_version)}, but this app reads versions ${SCHEMA_VERSIONS_READ.join(' and ')}. ` +
+      `${url} has schema_version ${JSON.stringify(m.schema_version)}, but this app reads versions ${SCHEMA_VERSIONS_READ.slice(0, -1).join(', ')} and ${SCHEMA_VERSIONS_READ[SCHEMA_VERSIONS_READ.length - 1]}. ` +
       'Re-export the model with the matching training code, or update the app.');
   }
   const v1 = m.schema_version === 1;
@@ -123,6 +186,7 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   if (v1 && m.scheduler) m.scheduler.ddim_steps = (m.scheduler as { default_steps?: number }).default_steps as number;
   validateScheduler(m.scheduler, fail);
   validateGraphs(m, fail);
+  validateClosure(m, fail);
   const t = m.template;
   if (!t || typeof t.file !== 'string' || typeof t.mesh !== 'string') fail('template must name a file and a mesh');
   for (const region of ['lip', 'upper_face'] as const) {
@@ -133,8 +197,9 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   }
   // Every file the manifest names must lie inside the model folder (src/core/model-paths.ts).
   const paths: [string, unknown][] = [
-    ...GRAPH_NAMES.filter((g) => m.graphs?.[g]).map((g): [string, unknown] => [`graphs.${g}.file`, m.graphs[g].file]),
+    ...ALL_GRAPHS.filter((g) => m.graphs?.[g]).map((g): [string, unknown] => [`graphs.${g}.file`, m.graphs[g]!.file]),
     ['template.file', t?.file],
+    ...(isObject(m.closure) && isObject(m.closure.pose) ? [['closure.pose.file', m.closure.pose.file] as [string, unknown]] : []),
     ...(m.golden !== undefined ? [['golden.file', m.golden?.file] as [string, unknown]] : []),
   ];
   if (typeof m.files === 'object' && m.files !== null) for (const f of Object.keys(m.files)) paths.push([`files key`, f]);
@@ -145,7 +210,8 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   const hex = (x: unknown) => typeof x === 'string' && /^[0-9a-f]{64}$/.test(x);
   if (typeof m.files !== 'object' || m.files === null) fail('files (sha256 of every file) is missing');
   else {
-    const needed = GRAPH_NAMES.map((g) => m.graphs?.[g]?.file).filter((f): f is string => typeof f === 'string');
+    const needed = [...ALL_GRAPHS.map((g) => m.graphs?.[g]?.file), isObject(m.closure) ? m.closure.pose?.file : undefined]
+      .filter((f): f is string => typeof f === 'string');
     for (const f of needed) {
       if (!hex(m.files[f])) fail(`files has no sha256 for ${f}`);
     }
@@ -199,18 +265,21 @@ function validateGraphs(m: Manifest, fail: (msg: string) => void): void {
   const V = m.vertex_count;
   const A = m.graphs.audio_encoder?.outputs?.[0]?.shape?.[2];
   const O = m.graphs.perception?.outputs?.[0]?.shape?.[2];
-  const expected: Record<GraphName, Record<string, (number | string)[]>> = {
+  const expected: Record<AnyGraphName, Record<string, (number | string)[]>> = {
     audio_encoder: { audio: ['batch', W], audio_features: ['batch', H, A ?? '?'] },
     perception: { states: ['batch', n_obs, V, 3], audio_features: ['batch', H, A ?? '?'], observation: ['batch', H, O ?? '?'] },
     denoiser: { noisy_actions: ['batch', H, 3 * V], timestep: ['batch'], observation: ['batch', H, O ?? '?'], noise: ['batch', H, 3 * V] },
+    // The detector reads the audio encoder's features and gives one probability per horizon row.
+    closure: { audio_features: ['batch', H, A ?? '?'], closure: ['batch', H] },
   };
-  for (const g of GRAPH_NAMES) {
+  // The closure detector is optional: checked when the manifest has it (validateClosure pairs it with its block).
+  for (const g of m.graphs.closure === undefined ? GRAPH_NAMES : ALL_GRAPHS) {
     const spec = m.graphs[g];
-    if (!spec || typeof spec.file !== 'string') { fail(`graphs.${g} is missing or names no file`); continue; }
+    if (!isObject(spec) || typeof spec.file !== 'string') { fail(`graphs.${g} is missing or names no file`); continue; }
     for (const side of ['inputs', 'outputs'] as const) {
-      const names = (spec[side] ?? []).map((t) => t.name);
-      for (const name of TENSORS[g][side]) {
-        const t = spec[side]?.find((x) => x.name === name);
+      const names = (Array.isArray(spec[side]) ? spec[side] : []).map((t) => t?.name);
+      for (const name of GRAPH_TENSORS[g][side]) {
+        const t = names.includes(name) ? spec[side].find((x) => x?.name === name) : undefined;
         if (!t) { fail(`graphs.${g}.${side} lacks "${name}" (has ${names.join(', ') || 'none'})`); continue; }
         const want = expected[g][name];
         const shapeOk = Array.isArray(t.shape) && t.shape.length === want.length &&
@@ -221,6 +290,68 @@ function validateGraphs(m: Manifest, fail: (msg: string) => void): void {
       }
     }
   }
+}
+
+/**
+ * Closure guidance (contract section 6a): the detector graph and the `closure` block come
+ * together, in a schema-3 manifest, with a [vertex_count, 4] float32 pose and 0 <= from < to <= 1.
+ * A half-present guidance would draw frames that match neither the guided nor the plain loop.
+ */
+function validateClosure(m: Manifest, fail: (msg: string) => void): void {
+  const graph = m.graphs?.closure, c = m.closure as unknown;
+  if (graph === undefined && c === undefined) return;
+  if (m.schema_version < CLOSURE_SCHEMA_VERSION) {
+    fail(`${c !== undefined ? 'closure' : 'graphs.closure'} is closure guidance, which needs schema_version ${CLOSURE_SCHEMA_VERSION} (this manifest says ${m.schema_version}); re-export with the current training code`);
+  }
+  if (c === undefined) return void fail('graphs.closure is present but the closure block is missing: a guided model has both (contract section 6a)');
+  if (graph === undefined) fail('closure is present but graphs.closure is missing: a guided model has both (contract section 6a)');
+  if (!isObject(c)) return void fail(`closure must be an object {graph, pose, from, to} (got ${JSON.stringify(c)})`);
+  if (c.graph !== 'closure') fail(`closure.graph is ${JSON.stringify(c.graph)}, expected "closure"`);
+  const pose = c.pose;
+  if (!isObject(pose)) fail(`closure.pose must be {file, dtype, shape} (got ${JSON.stringify(pose)})`);
+  else {
+    if (typeof pose.file !== 'string') fail(`closure.pose.file must name a file (got ${JSON.stringify(pose.file)})`);
+    if (pose.dtype !== 'float32') fail(`closure.pose.dtype is ${JSON.stringify(pose.dtype)}, expected "float32"`);
+    const V = m.vertex_count, shape = pose.shape;
+    if (!Array.isArray(shape) || shape.length !== 2 || shape[0] !== V || shape[1] !== 4) {
+      fail(`closure.pose.shape is ${JSON.stringify(shape)}, expected [${V}, 4] (vertex_count rows of sealed x, y, z and weight)`);
+    }
+  }
+  const finite = (x: unknown): x is number => typeof x === 'number' && Number.isFinite(x);
+  if (!finite(c.from)) fail(`closure.from must be a finite number (got ${JSON.stringify(c.from)})`);
+  if (!finite(c.to)) fail(`closure.to must be a finite number (got ${JSON.stringify(c.to)})`);
+  if (finite(c.from) && finite(c.to) && !(c.from >= 0 && c.from < c.to && c.to <= 1)) {
+    fail(`closure.from ${c.from} and closure.to ${c.to} must satisfy 0 <= from < to <= 1`);
+  }
+}
+
+const ALL_GRAPHS: AnyGraphName[] = [...GRAPH_NAMES, 'closure'];
+
+function isObject(x: unknown): x is Record<string, unknown> {
+  return typeof x === 'object' && x !== null && !Array.isArray(x);
+}
+
+/**
+ * A guided model's closure.bin as the loop uses it: vertex_count rows of sealed x, y, z and a
+ * weight, float32 little-endian. Refused, naming the file, when its size is not V * 4 * 4 bytes or
+ * a value is not finite or a weight lies outside [0, 1] (the bytes passed their sha256 check, so
+ * the export itself is broken).
+ */
+export function readClosurePose(m: Manifest, bytes: ArrayBuffer, url: string): Float32Array {
+  const V = m.vertex_count;
+  if (bytes.byteLength !== V * 16) {
+    throw new FacePolicyError('model-load-failed',
+      `${url} is ${bytes.byteLength} bytes, but closure.pose needs ${V * 16} (${V} vertices x 4 float32: sealed x, y, z and weight). Re-export the model.`);
+  }
+  const pose = new Float32Array(bytes.slice(0));
+  for (let v = 0; v < V; v++) {
+    const w = pose[4 * v + 3];
+    if (!(Number.isFinite(pose[4 * v]) && Number.isFinite(pose[4 * v + 1]) && Number.isFinite(pose[4 * v + 2]) && w >= 0 && w <= 1)) {
+      throw new FacePolicyError('model-load-failed',
+        `${url}: vertex ${v} has a non-finite position or a weight outside [0, 1] (${Array.from(pose.subarray(4 * v, 4 * v + 4)).join(', ')}). Re-export the model.`);
+    }
+  }
+  return pose;
 }
 
 /** The template's sha256 (template.sha256, else files[template.file]; validateManifest requires one). */

@@ -1,5 +1,5 @@
 import { FacePolicyError } from '../core/errors';
-import { GRAPH_NAMES, templateSha256, validateManifest, type GraphName, type Manifest } from '../core/manifest';
+import { modelFiles, readClosurePose, validateManifest, type GraphName, type Manifest } from '../core/manifest';
 import { cacheKey, ModelCache } from './model-cache';
 import { checkModelFolder, resolveModelFile } from './model-paths';
 import { verifySha256 } from './sha256';
@@ -24,8 +24,11 @@ export interface CacheReport {
 export interface LoadedModel {
   baseUrl: string;
   manifest: Manifest;
-  graphs: Record<GraphName, ArrayBuffer>;
+  /** The three graphs, and a guided model's closure detector (closure.onnx). */
+  graphs: Record<GraphName, ArrayBuffer> & { closure?: ArrayBuffer };
   template: ArrayBuffer;
+  /** A guided model's sealed-lips pose (closure.bin: vertex_count x [x, y, z, weight]). */
+  closurePose?: Float32Array;
   /** Where the files came from (absent for a model built by other means than loadModel). */
   cache?: CacheReport;
 }
@@ -80,7 +83,7 @@ export interface LoadOptions {
 
 /**
  * Fetches a model folder: the manifest (always from the server), then every graph and the
- * template, from Cache Storage when a copy with the manifest's sha256 is there, else from the
+ * template (and a guided model's closure.onnx and closure.bin), from Cache Storage when a copy with the manifest's sha256 is there, else from the
  * network; every file is checked against the manifest's sha256 before anything uses it, a
  * cached one too. Every download is capped in size (before it is buffered), watched for stalls
  * and timed out, and retried when the network failed it; the first file that fails stops the
@@ -107,10 +110,11 @@ export async function loadModel(
     throw new FacePolicyError('manifest-invalid', `${manifestUrl} is not valid JSON: ${(e as Error).message}`);
   }
   const manifest = validateManifest(raw, manifestUrl);
-  const fields = [...GRAPH_NAMES.map((g) => `graphs.${g}.file`), 'template.file'];
-  const files = [...GRAPH_NAMES.map((g) => manifest.graphs[g].file), manifest.template.file];
-  const hashes = [...GRAPH_NAMES.map((g) => manifest.files[manifest.graphs[g].file]), templateSha256(manifest)];
-  const caps = [...GRAPH_NAMES.map(() => limits.maxGraphBytes), limits.maxFileBytes];
+  const needed = modelFiles(manifest);
+  const fields = needed.map((f) => f.field);
+  const files = needed.map((f) => f.file);
+  const hashes = needed.map((f) => f.sha256);
+  const caps = needed.map((f) => (f.graph ? limits.maxGraphBytes : limits.maxFileBytes));
   // Resolved (and refused) before any file is fetched.
   const urls = files.map((file, i) => resolveModelFile(base, fields[i], file, manifestUrl));
   const cache = await opening;
@@ -162,8 +166,11 @@ export async function loadModel(
     }
   }));
   cache.evict(base, new Set(urls.map((u, i) => cacheKey(u, hashes[i]))));
-  const graphs = Object.fromEntries(GRAPH_NAMES.map((g, i) => [g, buffers[i]])) as Record<GraphName, ArrayBuffer>;
-  return { baseUrl: base, manifest, graphs, template: buffers[buffers.length - 1], cache: report };
+  const byKey = new Map(needed.map((f, i) => [f.key, buffers[i]]));
+  const graphs = Object.fromEntries(needed.filter((f) => f.graph).map((f) => [f.key, byKey.get(f.key)])) as LoadedModel['graphs'];
+  const pose = byKey.get('closure_pose');
+  const closurePose = pose ? readClosurePose(manifest, pose, urls[needed.findIndex((f) => f.key === 'closure_pose')]) : undefined;
+  return { baseUrl: base, manifest, graphs, template: byKey.get('template')!, ...(closurePose ? { closurePose } : {}), cache: report };
 }
 
 const mb = (n: number) => `${(n / 1e6).toFixed(1)} MB`;

@@ -15,6 +15,26 @@ export interface GoldenIndex {
   tolerance: { graphs: number; stream_frames_m: number };
 }
 
+/**
+ * fetch() over a model folder on disk, served at URL path `prefix`: `override` replaces or adds
+ * files (by path inside the folder), `corrupt` flips one byte of a file.
+ */
+export function folderFetch(dir: string, opts: { prefix?: string; override?: Record<string, Uint8Array>; corrupt?: string } = {}): typeof fetch {
+  const prefix = opts.prefix ?? '/models/default/';
+  return (async (input: RequestInfo | URL) => {
+    const path = decodeURIComponent(new URL(String(input)).pathname);
+    const rel = path.startsWith(prefix) ? path.slice(prefix.length) : undefined;
+    try {
+      if (rel === undefined) throw new Error('outside the folder');
+      const buf = new Uint8Array(opts.override?.[rel] ?? readBuffer(resolve(dir, rel)));
+      if (rel === opts.corrupt) buf[Math.min(100, buf.length - 1)] ^= 1;
+      return new Response(buf, { headers: { 'Content-Length': String(buf.length) } });
+    } catch {
+      return new Response('not found', { status: 404, statusText: 'Not Found' });
+    }
+  }) as typeof fetch;
+}
+
 export function readBuffer(path: string): ArrayBuffer {
   const b = readFileSync(path);
   return b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength) as ArrayBuffer;

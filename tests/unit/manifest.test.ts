@@ -3,8 +3,8 @@ import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import { FacePolicyError } from '../../src/core/errors';
 import { loadModel, sha256Hex } from '../../src/player/model-loader';
-import { supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
-import { MODEL_DIR, readBuffer } from './golden';
+import { modelFiles, supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
+import { folderFetch, MODEL_DIR } from './golden';
 
 const raw = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as Manifest;
 
@@ -16,19 +16,7 @@ function problem(mutate: (m: Manifest) => void): FacePolicyError {
 }
 
 /** fetch() over the model folder on disk, optionally corrupting one file. */
-function diskFetch(corrupt?: string): typeof fetch {
-  return (async (input: RequestInfo | URL) => {
-    const url = new URL(String(input));
-    const rel = decodeURIComponent(url.pathname).replace(/^\/models\/default\//, '');
-    try {
-      const buf = new Uint8Array(readBuffer(resolve(MODEL_DIR, rel)));
-      if (rel === corrupt) buf[100] ^= 1;
-      return new Response(buf, { headers: { 'Content-Length': String(buf.length) } });
-    } catch {
-      return new Response('not found', { status: 404, statusText: 'Not Found' });
-    }
-  }) as typeof fetch;
-}
+const diskFetch = (corrupt?: string) => folderFetch(MODEL_DIR, { corrupt });
 
 describe('manifest validation', () => {
   it('accepts the exported default model', () => {
@@ -39,9 +27,9 @@ describe('manifest validation', () => {
   });
 
   it('refuses another schema version with advice', () => {
-    const e = problem((m) => { m.schema_version = 3; });
+    const e = problem((m) => { m.schema_version = 4; });
     expect(e.code).toBe('manifest-invalid');
-    expect(e.message).toMatch(/schema_version 3, but this app reads versions 1 and 2\. Re-export/);
+    expect(e.message).toMatch(/schema_version 4, but this app reads versions 1, 2 and 3\. Re-export/);
   });
 
   it('reads version 1 with version 2\'s names: ddim_steps from default_steps, the look-ahead computed', () => {
@@ -94,6 +82,74 @@ describe('manifest validation', () => {
   });
 });
 
+/**
+ * The default model's manifest as schema 3 with closure guidance (contract section 6a): a detector
+ * graph and a pose file, whose hashes are `hashes` (placeholders unless a test serves the files).
+ */
+function guided(hashes: { onnx: string; bin: string } = { onnx: 'a'.repeat(64), bin: 'b'.repeat(64) }): Manifest {
+  const m = raw() as Manifest & { scheduler: { default_steps?: number } };
+  m.schema_version = 3;
+  m.scheduler.ddim_steps = m.scheduler.default_steps!;
+  delete m.scheduler.default_steps;
+  m.windows.lookahead_samples = 6668;
+  const H = m.windows.horizon, A = m.graphs.audio_encoder.outputs[0].shape[2];
+  m.graphs.closure = {
+    file: 'closure.onnx',
+    inputs: [{ name: 'audio_features', shape: ['batch', H, A], dtype: 'float32' }],
+    outputs: [{ name: 'closure', shape: ['batch', H], dtype: 'float32' }],
+  };
+  m.closure = { graph: 'closure', pose: { file: 'closure.bin', dtype: 'float32', shape: [m.vertex_count, 4] }, from: 0.02, to: 0.2, viseme: 'PP', method: 'test' };
+  m.files['closure.onnx'] = hashes.onnx;
+  m.files['closure.bin'] = hashes.bin;
+  return m;
+}
+
+function guidedProblem(mutate: (m: Manifest) => void): FacePolicyError {
+  return problem((m) => { Object.assign(m, guided()); mutate(m); });
+}
+
+describe('closure guidance in the manifest (schema 3)', () => {
+  it('accepts a guided manifest and lists closure.onnx and closure.bin among the files to load', () => {
+    const m = validateManifest(guided(), 'manifest.json');
+    expect(m.closure!.pose.shape).toEqual([m.vertex_count, 4]);
+    const files = modelFiles(m);
+    expect(files.map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', 'closure.onnx', m.template.file, 'closure.bin']);
+    expect(files.find((f) => f.file === 'closure.onnx')).toMatchObject({ key: 'closure', graph: true, sha256: 'a'.repeat(64) });
+    expect(files.find((f) => f.file === 'closure.bin')).toMatchObject({ key: 'closure_pose', graph: false, sha256: 'b'.repeat(64) });
+    // A model without guidance needs only its graphs and template.
+    expect(modelFiles(validateManifest(raw(), 'manifest.json')).map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', m.template.file]);
+  });
+
+  const V = raw().vertex_count;
+  it.each([
+    ['a detector graph without the closure block', (m: Manifest) => { delete m.closure; }, /graphs.closure is present but the closure block is missing/],
+    ['a closure block without its graph', (m: Manifest) => { delete m.graphs.closure; }, /closure is present but graphs.closure is missing/],
+    ['guidance in a schema-2 manifest', (m: Manifest) => { m.schema_version = 2; }, /closure is closure guidance, which needs schema_version 3 \(this manifest says 2\)/],
+    ['a block that names another graph', (m: Manifest) => { (m.closure as { graph: string }).graph = 'viseme'; }, /closure.graph is "viseme", expected "closure"/],
+    ['detector features of another width than the encoder\'s', (m: Manifest) => { m.graphs.closure!.inputs[0].shape[2] = 64; }, /graphs.closure audio_features has shape \["batch",16,64\], expected \["batch",16,128\]/],
+    ['a detector output that is not one value per horizon row', (m: Manifest) => { m.graphs.closure!.outputs[0].shape = ['batch', 16, 1]; }, /graphs.closure closure has shape \["batch",16,1\], expected \["batch",16\]/],
+    ['a detector without its output', (m: Manifest) => { m.graphs.closure!.outputs[0].name = 'visemes'; }, /graphs.closure.outputs lacks "closure" \(has visemes\)/],
+    ['a detector with a float16 input', (m: Manifest) => { (m.graphs.closure!.inputs[0] as { dtype: string }).dtype = 'float16'; }, /graphs.closure audio_features has dtype float16, expected float32/],
+    ['a float16 pose', (m: Manifest) => { (m.closure!.pose as { dtype: string }).dtype = 'float16'; }, /closure.pose.dtype is "float16", expected "float32"/],
+    ['a pose without weights', (m: Manifest) => { m.closure!.pose.shape = [V, 3]; }, new RegExp(`closure.pose.shape is \\[${V},3\\], expected \\[${V}, 4\\]`)],
+    ['a pose for another mesh', (m: Manifest) => { m.closure!.pose.shape = [V - 1, 4]; }, /closure.pose.shape is \[\d+,4\], expected/],
+    ['a range that is empty', (m: Manifest) => { m.closure!.from = 0.2; m.closure!.to = 0.2; }, /closure.from 0.2 and closure.to 0.2 must satisfy 0 <= from < to <= 1/],
+    ['a range above 1', (m: Manifest) => { m.closure!.to = 1.5; }, /closure.from 0.02 and closure.to 1.5 must satisfy 0 <= from < to <= 1/],
+    ['a range below 0', (m: Manifest) => { m.closure!.from = -0.1; }, /closure.from -0.1 and closure.to 0.2 must satisfy/],
+    ['a range bound that is not a number', (m: Manifest) => { (m.closure as unknown as { to: string }).to = '0.2'; }, /closure.to must be a finite number \(got "0.2"\)/],
+    ['a pose file outside the folder', (m: Manifest) => { m.closure!.pose.file = '../closure.bin'; }, /closure.pose.file is "..\/closure.bin", which/],
+    ['a detector file given as a URL', (m: Manifest) => { m.graphs.closure!.file = 'https://example.org/closure.onnx'; }, /graphs.closure.file is "https:\/\/example.org\/closure.onnx", which/],
+    ['a pose file without a hash', (m: Manifest) => { delete m.files['closure.bin']; }, /files has no sha256 for closure.bin/],
+    ['a detector file without a hash', (m: Manifest) => { delete m.files['closure.onnx']; }, /files has no sha256 for closure.onnx/],
+    ['a closure block that is not an object', (m: Manifest) => { (m as { closure: unknown }).closure = 'on'; }, /closure must be an object \{graph, pose, from, to\} \(got "on"\)/],
+  ])('refuses %s', (_name, mutate, message) => {
+    const e = guidedProblem(mutate);
+    expect(e.code).toBe('manifest-invalid');
+    expect(e.message).toMatch(message);
+    expect(e.message).toContain('models/x/manifest.json');
+  });
+});
+
 describe('model loading', () => {
   it('loads every file and checks its sha256', async () => {
     const progress: number[] = [];
@@ -110,6 +166,47 @@ describe('model loading', () => {
     expect(err).toBeInstanceOf(FacePolicyError);
     expect(err.code).toBe('hash-mismatch');
     expect(err.message).toMatch(/perception\.onnx failed its integrity check/);
+  });
+
+  /** The default folder served as a guided model: its manifest with guidance, closure.onnx and closure.bin added. */
+  async function guidedFetch(pose: Uint8Array, corrupt?: string): Promise<typeof fetch> {
+    // The loader hashes and caps closure.onnx but never parses it (the sessions do): these bytes stand in for it.
+    const onnx = new TextEncoder().encode('closure detector bytes, hash-checked by the loader');
+    const bytes = (u: Uint8Array) => u.buffer.slice(u.byteOffset, u.byteOffset + u.byteLength) as ArrayBuffer;
+    const m = guided({ onnx: await sha256Hex(bytes(onnx)), bin: await sha256Hex(bytes(pose)) });
+    return folderFetch(MODEL_DIR, { corrupt, override: { 'manifest.json': new TextEncoder().encode(JSON.stringify(m)), 'closure.onnx': onnx, 'closure.bin': pose } });
+  }
+  const V = raw().vertex_count;
+  const posePattern = () => new Uint8Array(Float32Array.from({ length: V * 4 }, (_, i) => (i % 4 === 3 ? (i % 7) / 7 : 0.001 * i)).buffer);
+
+  it('loads a guided model\'s closure detector and pose, hash-checked', async () => {
+    const pose = posePattern();
+    const progress: number[] = [];
+    const model = await loadModel('http://localhost/models/default/', (p) => progress.push(p.total), await guidedFetch(pose), { cache: false });
+    expect(new TextDecoder().decode(model.graphs.closure)).toMatch(/closure detector bytes/);
+    expect(Array.from(model.closurePose!)).toEqual(Array.from(new Float32Array(pose.buffer)));
+    const sizes = Object.values(model.graphs).reduce((s, b) => s + b.byteLength, model.template.byteLength + pose.byteLength);
+    expect(progress[progress.length - 1]).toBe(sizes);
+  });
+
+  it('refuses a guided model whose closure.bin does not match its hash', async () => {
+    const err = await loadModel('http://localhost/models/default/', undefined, await guidedFetch(posePattern(), 'closure.bin'), { cache: false }).catch((e) => e);
+    expect(err.code).toBe('hash-mismatch');
+    expect(err.message).toMatch(/closure\.bin failed its integrity check/);
+  });
+
+  it('refuses a closure.bin of the wrong size, naming it', async () => {
+    const short = posePattern().slice(0, V * 12);
+    const err = await loadModel('http://localhost/models/default/', undefined, await guidedFetch(short), { cache: false }).catch((e) => e);
+    expect(err).toBeInstanceOf(FacePolicyError);
+    expect(err.message).toMatch(new RegExp(`models/default/closure\\.bin is ${V * 12} bytes, but closure.pose needs ${V * 16} \\(${V} vertices x 4 float32`));
+  });
+
+  it('refuses a closure.bin with a weight outside [0, 1]', async () => {
+    const bad = new Float32Array(posePattern().buffer.slice(0));
+    bad[4 * 10 + 3] = 1.5;
+    const err = await loadModel('http://localhost/models/default/', undefined, await guidedFetch(new Uint8Array(bad.buffer)), { cache: false }).catch((e) => e);
+    expect(err.message).toMatch(/closure\.bin: vertex 10 has a non-finite position or a weight outside \[0, 1\]/);
   });
 
   it('says which file is missing', async () => {
