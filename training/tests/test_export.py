@@ -113,7 +113,7 @@ def test_manifest_describes_the_runtime(exported):
     assert m["actions"] == {**m["actions"], "eps": cfg.eps, "beta": cfg.beta, "leak": cfg.leak}
     assert len(m["scheduler"]["alphas_cumprod"]) == cfg.train_timesteps
     assert m["scheduler"]["timesteps"]["3"] == ddim_timesteps(cfg.train_timesteps, 3)
-    assert m["schema_version"] == 2 and m["scheduler"]["ddim_steps"] == cfg.ddim_steps
+    assert m["schema_version"] == 3 and m["scheduler"]["ddim_steps"] == cfg.ddim_steps
     assert m["windows"]["lookahead_samples"] == cfg.audio_window - cfg.audio_left - (cfg.n_obs * cfg.sample_rate) // int(cfg.fps)
     files = set(m["files"])
     assert {"audio_encoder.onnx", "perception.onnx", "denoiser.onnx", "template.glb", "golden/index.json"} <= files
@@ -151,9 +151,9 @@ def test_contract_reads_schema_1_and_refuses_a_wrong_lookahead(exported, tmp_pat
     (copy / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ManifestError, match="lookahead_samples is .* but its windows give"):
         read_manifest(copy)
-    m["schema_version"] = 3
+    m["schema_version"] = 4
     (copy / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(ManifestError, match="schema_version 3, this code reads 1 and 2"):
+    with pytest.raises(ManifestError, match="schema_version 4, this code reads 1, 2 and 3"):
         read_manifest(copy)
 
 

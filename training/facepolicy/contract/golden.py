@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .graphs import graph_specs
-from .runtimes import OnnxRuntime, TorchRuntime
+from .runtimes import OnnxRuntime, TorchRuntime, read_pose
 from .stream import run_stream
 from .windows import audio_window_start
 
@@ -57,7 +57,7 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closu
     """Writes <folder>/golden/ (module docstring); returns the manifest's `golden` block. With
     `closure` (a ClosureRange; the pose file already in `folder`), the closure graph has a case
     and the stream runs guided."""
-    from .closure import GRAPH as CLOSURE_GRAPH, POSE_FILE, read_pose
+    from .closure import GRAPH as CLOSURE_GRAPH, POSE_FILE
     cfg = model.cfg
     rng = np.random.default_rng(seed)
     g = GoldenWriter(folder / "golden")

@@ -311,7 +311,7 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
     version = manifest.get("schema_version")
     if isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise ManifestError(f"{path}: schema_version {version!r}, this code reads "
-                            f"{' and '.join(map(str, READABLE_VERSIONS))}")
+                            f"{', '.join(map(str, READABLE_VERSIONS[:-1]))} and {READABLE_VERSIONS[-1]}")
     Contract.from_manifest(manifest, where)  # refuses a malformed or inconsistent one
     paths = model_files(manifest, folder, where)
     template_sha = f.get("template.sha256", str)

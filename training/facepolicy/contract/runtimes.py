@@ -8,8 +8,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange, read_pose
+from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange
 from .manifest import GRAPHS, Contract, ManifestError, read_manifest
+
+
+def read_pose(path: Path, vertex_count: int) -> np.ndarray:
+    """closure.bin as (V, 4) float32, little-endian; a wrong size or a non-finite value is refused."""
+    data = path.read_bytes()
+    if len(data) != vertex_count * 16:
+        raise ManifestError(f"{path}: {len(data)} bytes, expected {vertex_count * 16} ({vertex_count} vertices x 4 "
+                            "float32); re-export the model")
+    pose = np.frombuffer(data, "<f4").reshape(vertex_count, 4).astype(np.float32)
+    if not np.all(np.isfinite(pose)) or pose[:, 3].min() < 0 or pose[:, 3].max() > 1:
+        raise ManifestError(f"{path}: non-finite positions or weights outside [0, 1]; re-export the model")
+    return pose
 
 
 class OnnxRuntime:
