@@ -9,9 +9,16 @@ import type { StepParts } from '../src/core/protocol';
 export class GraphClock implements PolicyGraphs {
   private audioEncoderMs = 0;
   private perceptionMs = 0;
+  private closureMs = 0;
   private readonly denoiserCallMs: number[] = [];
+  /** Defined exactly when the inner graphs have a closure detector (the loop asks for it by its presence). */
+  readonly closure?: (features: Float32Array) => Promise<Float32Array>;
 
-  constructor(readonly inner: PolicyGraphs) {}
+  constructor(readonly inner: PolicyGraphs) {
+    if (inner.closure) {
+      this.closure = (features) => this.timed(() => inner.closure!(features), (ms) => { this.closureMs += ms; });
+    }
+  }
 
   private async timed<T>(call: () => Promise<T>, done: (ms: number) => void): Promise<T> {
     const t0 = performance.now();
@@ -34,15 +41,16 @@ export class GraphClock implements PolicyGraphs {
     return this.timed(() => this.inner.predictNoise(noisy, timestep, observation), (ms) => { this.denoiserCallMs.push(ms); });
   }
 
-  /** The split of a step that took `stepMs` in all. */
-  parts(stepMs: number): StepParts {
+  /** The split of a step that took `stepMs` in all; `closureMs` when the closure detector ran. */
+  parts(stepMs: number): StepParts & { closureMs?: number } {
     const denoiserMs = this.denoiserCallMs.reduce((a, b) => a + b, 0);
     return {
       audioEncoderMs: this.audioEncoderMs,
       perceptionMs: this.perceptionMs,
       denoiserMs,
       denoiserCallMs: [...this.denoiserCallMs],
-      otherMs: Math.max(0, stepMs - this.audioEncoderMs - this.perceptionMs - denoiserMs),
+      ...(this.closure ? { closureMs: this.closureMs } : {}),
+      otherMs: Math.max(0, stepMs - this.audioEncoderMs - this.perceptionMs - denoiserMs - this.closureMs),
     };
   }
 }

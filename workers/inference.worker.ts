@@ -9,7 +9,7 @@ import { AudioStream, gaussianNoise, PolicyStream } from '../src/core/policy';
 import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../src/core/protocol';
 import { chooseWasmThreads, type ThreadChoice } from '../src/core/threads';
 import { GraphClock } from './graph-clock';
-import { OrtGraphs, type Ort } from './ort-graphs';
+import { OrtGraphs, type GraphBuffers, type Ort } from './ort-graphs';
 
 interface WorkerScope {
   name: string;
@@ -26,9 +26,16 @@ if (!scope.name?.startsWith('em-pthread')) {
   scope.onmessage = (e) => void handle(e.data);
 }
 
+/**
+ * The init message, with what a guided model (contract section 6a) adds: its closure detector
+ * among the graphs and its sealed-lips pose (closure.bin, vertex_count x [x, y, z, weight]).
+ */
+type InitMessage = Extract<ToWorker, { type: 'init' }> & { graphs: GraphBuffers; closurePose?: Float32Array };
+
 let manifest: Manifest | undefined;
-let buffers: Extract<ToWorker, { type: 'init' }>['graphs'] | undefined;
+let buffers: GraphBuffers | undefined;
 let template: Float32Array | undefined;
+let closurePose: Float32Array | undefined;
 let graphs: OrtGraphs | undefined;
 let info: BackendInfo | undefined;
 let wasmThreads: ThreadChoice = { threads: 1, reason: '1 thread' };
@@ -56,7 +63,7 @@ async function handle(msg: ToWorker): Promise<void> {
         break;
       case 'start': {
         if (!manifest || !graphs || !template) throw new FacePolicyError('model-load-failed', 'start before the model was loaded');
-        const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed));
+        const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed), { closurePose });
         loop.ddimSteps = msg.ddimSteps;
         streams.set(msg.stream, { id: msg.stream, loop, audio: new AudioStream(), ended: false, window: new Float32Array(loop.audioWindow) });
         break;
@@ -105,10 +112,16 @@ async function handle(msg: ToWorker): Promise<void> {
   }
 }
 
-async function init(msg: Extract<ToWorker, { type: 'init' }>): Promise<void> {
+async function init(msg: InitMessage): Promise<void> {
   manifest = msg.manifest;
   buffers = msg.graphs;
   template = msg.template;
+  closurePose = msg.closurePose;
+  // A guided model without its detector or pose would draw frames of neither loop: refused here, not mid-stream.
+  if (manifest.closure && (!closurePose || !buffers.closure)) {
+    throw new FacePolicyError('model-load-failed',
+      `${manifest.name} has closure guidance, but the worker got no ${!buffers.closure ? manifest.graphs.closure?.file ?? 'closure graph' : manifest.closure.pose.file}: the page must send the loaded model's closure graph and pose`);
+  }
   wasmPaths = msg.wasmPaths;
   wasmThreads = chooseWasmThreads({ requested: msg.threads, cores: msg.cores || scope.navigator.hardwareConcurrency || 1, crossOriginIsolated: scope.crossOriginIsolated });
   let reason: string | undefined;
@@ -191,6 +204,7 @@ async function warmUp(g: OrtGraphs): Promise<void> {
   for (let k = 0; k < m.windows.n_obs; k++) states.set(template!, k * template!.length);
   const obs = await g.observe(states, feats);
   await g.predictNoise(new Float32Array(m.windows.horizon * template!.length), m.scheduler.train_timesteps - 1, obs);
+  if (g.closure) await g.closure(feats);
 }
 
 /** Drops WebGPU for WASM in the middle of a stream; the PolicyStream keeps the face's state. */
@@ -216,7 +230,7 @@ function exclusive<T>(fn: () => Promise<T>): Promise<T> {
 async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
   const t0 = performance.now();
   const run = async () => {
-    const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k]);
+    const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k], { closurePose });
     loop.ddimSteps = g.ddimSteps;
     loop.initialNoiseScale = g.initialNoiseScale;
     const audio = new AudioStream();

@@ -1,42 +1,64 @@
 import type * as OrtModule from 'onnxruntime-web';
 import { FacePolicyError } from '../src/core/errors';
-import { GRAPH_NAMES, TENSORS, type GraphName, type Manifest } from '../src/core/manifest';
+import { GRAPH_TENSORS, modelGraphNames, type AnyGraphName, type GraphName, type Manifest } from '../src/core/manifest';
 import type { PolicyGraphs } from '../src/core/policy';
 import type { Backend } from '../src/core/protocol';
 
 export type Ort = typeof OrtModule;
 
+/** The graph files' bytes: the three, and a guided model's closure detector. */
+export type GraphBuffers = Record<GraphName, ArrayBuffer> & { closure?: ArrayBuffer };
+
 /**
- * The model's three ONNX graphs as onnxruntime-web sessions on one execution provider.
+ * The model's ONNX graphs as onnxruntime-web sessions on one execution provider: the three, and
+ * the closure detector when the model has one (then `closure` is defined).
  * `ort` is whichever build the caller imported (WebGPU, WASM, or Node's for tests).
  */
 export class OrtGraphs implements PolicyGraphs {
+  /** A guided model's closure detector: audio features [H*A] to H probabilities. */
+  readonly closure?: (features: Float32Array) => Promise<Float32Array>;
+
   private constructor(
     private readonly ort: Ort,
-    private readonly sessions: Record<GraphName, OrtModule.InferenceSession>,
+    private readonly sessions: Partial<Record<AnyGraphName, OrtModule.InferenceSession>>,
     private readonly manifest: Manifest,
     readonly backend: Backend,
-  ) {}
+  ) {
+    if (sessions.closure) {
+      const H = manifest.windows.horizon;
+      this.closure = (features) => this.run('closure', { audio_features: this.tensor(features, [1, H, features.length / H]) });
+    }
+  }
 
   /** `extra`: session config entries (onnxruntime's session option keys, e.g. session.force_spinning_stop). */
-  static async create(ort: Ort, manifest: Manifest, graphs: Record<GraphName, ArrayBuffer>, backend: Backend, extra?: Record<string, unknown>): Promise<OrtGraphs> {
+  static async create(ort: Ort, manifest: Manifest, graphs: GraphBuffers, backend: Backend, extra?: Record<string, unknown>): Promise<OrtGraphs> {
     const options: OrtModule.InferenceSession.SessionOptions = {
       executionProviders: [backend],
       graphOptimizationLevel: 'all',
       ...(extra ? { extra } : {}),
     };
-    const sessions = {} as Record<GraphName, OrtModule.InferenceSession>;
-    for (const g of GRAPH_NAMES) {
+    const sessions: Partial<Record<AnyGraphName, OrtModule.InferenceSession>> = {};
+    const releaseAll = async () => { for (const s of Object.values(sessions)) await s.release().catch(() => {}); };
+    for (const g of modelGraphNames(manifest)) {
+      const file = manifest.graphs[g]!.file;
+      const bytes = graphs[g];
+      if (!bytes) {
+        await releaseAll();
+        throw new FacePolicyError('model-load-failed', `the manifest names ${file} (graphs.${g}), but its bytes were not handed to the inference sessions`);
+      }
+      let session: OrtModule.InferenceSession;
       try {
         // Sessions take a copy: the buffers stay usable for a fallback to another backend.
-        sessions[g] = await ort.InferenceSession.create(new Uint8Array(graphs[g].slice(0)), options);
+        session = await ort.InferenceSession.create(new Uint8Array(bytes.slice(0)), options);
       } catch (e) {
-        for (const s of Object.values(sessions)) await s.release();
-        throw new FacePolicyError('model-load-failed', `${manifest.graphs[g].file} could not be loaded on ${backend}: ${(e as Error).message}`);
+        await releaseAll();
+        throw new FacePolicyError('model-load-failed', `${file} could not be loaded on ${backend}: ${(e as Error).message}`);
       }
-      const missing = TENSORS[g].inputs.filter((n) => !sessions[g].inputNames.includes(n));
+      sessions[g] = session;
+      const missing = GRAPH_TENSORS[g].inputs.filter((n) => !session.inputNames.includes(n));
       if (missing.length) {
-        throw new FacePolicyError('model-load-failed', `${manifest.graphs[g].file} lacks the inputs ${missing.join(', ')} that the manifest promises`);
+        await releaseAll();
+        throw new FacePolicyError('model-load-failed', `${file} lacks the inputs ${missing.join(', ')} that the manifest promises`);
       }
     }
     return new OrtGraphs(ort, sessions, manifest, backend);
@@ -46,9 +68,9 @@ export class OrtGraphs implements PolicyGraphs {
     return new this.ort.Tensor('float32', data, dims);
   }
 
-  private async run(g: GraphName, feeds: Record<string, OrtModule.Tensor>): Promise<Float32Array> {
-    const out = await this.sessions[g].run(feeds);
-    const t = out[TENSORS[g].outputs[0]];
+  private async run(g: AnyGraphName, feeds: Record<string, OrtModule.Tensor>): Promise<Float32Array> {
+    const out = await this.sessions[g]!.run(feeds);
+    const t = out[GRAPH_TENSORS[g].outputs[0]];
     const data = t.data as Float32Array;
     for (const o of Object.values(out)) if (o !== t) o.dispose();
     if (!(data instanceof Float32Array)) throw new FacePolicyError('inference-failed', `${g} returned ${t.type}, expected float32`);

@@ -6,12 +6,22 @@ import { ddimStep } from './ddim';
 /**
  * The three graphs behind one interface, whatever runs them (onnxruntime-web on WebGPU or WASM,
  * or a test double). Shapes follow the manifest: window (W), states (N_obs*V*3),
- * features (H*A), noisy actions (H*3V), observation (H*O), all for batch 1.
+ * features (H*A), noisy actions (H*3V), observation (H*O), all for batch 1. A guided model
+ * (contract section 6a) also has `closure`: features (H*A) to H closure probabilities.
  */
 export interface PolicyGraphs {
   encodeAudio(window: Float32Array): Promise<Float32Array>;
   observe(states: Float32Array, features: Float32Array): Promise<Float32Array>;
   predictNoise(noisy: Float32Array, timestep: number, observation: Float32Array): Promise<Float32Array>;
+  closure?(features: Float32Array): Promise<Float32Array>;
+}
+
+export interface PolicyStreamOptions {
+  /**
+   * A guided model's sealed-lips pose (closure.bin, `readClosurePose`): vertex_count rows of
+   * x, y, z and weight. Required exactly when the manifest has a `closure` block.
+   */
+  closurePose?: Float32Array;
 }
 
 /** Per-step intermediates, for parity tests and diagnostics. */
@@ -24,7 +34,10 @@ export interface StepRecord {
   observation: Float32Array;
   noise: Float32Array;
   actions: Float32Array;
+  /** The emitted frames (guided, when guidance ran). */
   frames: Float32Array;
+  /** The closure detector's H probabilities, when guidance ran this step. */
+  closure?: Float32Array;
 }
 
 /**
@@ -47,6 +60,10 @@ export type NoiseSource = (stepIndex: number, length: number, out?: Float32Array
  * A step allocates only the frames it returns (they are handed on, transferred to the page): the
  * sample, the history and the noise live in buffers made once, so the JavaScript between graph
  * calls makes no garbage for the collector to stop the worker for.
+ *
+ * A guided model (contract section 6a) then pulls each emitted frame toward its sealed-lips pose,
+ * as strongly as its closure detector hears /p b m/ in that frame's audio; the guided frames are
+ * what is emitted and what the history keeps. `closureGuidance = false` gives the plain loop's frames.
  */
 export class PolicyStream {
   readonly windows: StreamWindows;
@@ -75,12 +92,19 @@ export class PolicyStream {
   ddimSteps: number;
   /** Standard deviation of the starting sample of each step's DDIM run. */
   initialNoiseScale: number;
+  /** The model has closure guidance (a `closure` block and its pose). */
+  readonly hasClosureGuidance: boolean;
+  /** Apply closure guidance (default: whenever the model has it; no effect on a model without). */
+  closureGuidance: boolean;
+  /** The guidance's constants in float32, as the Python reference computes them. */
+  private readonly guide?: { pose: Float32Array; from: number; span: number };
 
   constructor(
     manifest: Manifest,
     template: Float32Array,
     public graphs: PolicyGraphs,
     private readonly noise: NoiseSource = gaussianNoise(1),
+    options: PolicyStreamOptions = {},
   ) {
     this.windows = new StreamWindows(manifest);
     ({ n_obs: this.nObs, n_act: this.nAct, horizon: this.horizon, audio_window: this.audioWindow } = manifest.windows);
@@ -99,6 +123,17 @@ export class PolicyStream {
     for (let k = 0; k < this.nObs; k++) this.history.set(template, k * this.frameSize);
     this.current = this.history.subarray((this.nObs - 1) * this.frameSize);
     this.sample = new Float32Array(this.horizon * this.frameSize);
+    const closure = manifest.closure, pose = options.closurePose;
+    if (closure && !pose) throw new Error(`this model has closure guidance (manifest closure): pass its pose (${closure.pose.file}) as options.closurePose`);
+    if (pose && !closure) throw new Error('a closure pose was given, but the manifest has no closure guidance');
+    if (closure && pose) {
+      if (pose.length !== manifest.vertex_count * 4) {
+        throw new Error(`the closure pose has ${pose.length} values, the manifest's ${manifest.vertex_count} vertices need ${manifest.vertex_count * 4} (x, y, z, weight)`);
+      }
+      this.guide = { pose, from: Math.fround(closure.from), span: Math.fround(closure.to - closure.from) };
+    }
+    this.hasClosureGuidance = this.guide !== undefined;
+    this.closureGuidance = this.hasClosureGuidance;
   }
 
   /**
@@ -128,10 +163,17 @@ export class PolicyStream {
     const executed = sample.subarray(from, to);
     const frames = new Float32Array(this.nAct * this.frameSize);
     this.clampedActions += accumulateInto(this.current, executed, this.template, this.action, frames);
+    let closure: Float32Array | undefined;
+    if (this.guide && this.closureGuidance) {
+      if (!this.graphs.closure) throw new Error('closure guidance is on, but the graphs have no closure detector (closure.onnx)');
+      closure = await this.graphs.closure(features);
+      if (closure.length !== this.horizon) throw new RangeError(`the closure detector gave ${closure.length} probabilities, the horizon is ${this.horizon}`);
+      guideFrames(frames, closure.subarray(this.nObs - 1, this.nObs - 1 + this.nAct), this.guide.pose, this.guide.from, this.guide.span);
+    }
     if (record) {
       record({
         c: this.c, audioWindowStart: this.windows.audioWindowStart(this.c), audioWindow: window, audioFeatures: features,
-        states: this.history.slice(), observation, noise, actions: sample.slice(), frames,
+        states: this.history.slice(), observation, noise, actions: sample.slice(), frames, ...(closure ? { closure } : {}),
       });
     }
     this.pushHistory(frames);
@@ -164,6 +206,31 @@ export class PolicyStream {
     const kept = Math.max(0, this.nObs - this.nAct);
     if (kept > 0) this.history.copyWithin(0, this.nAct * size, this.nObs * size);
     this.history.set(frames.subarray((this.nAct - (this.nObs - kept)) * size), kept * size);
+  }
+}
+
+/**
+ * Closure guidance (contract section 6a) on consecutive frames, in place: frame j is pulled toward
+ * the sealed pose by g_j = clamp((p[j] - from) / span, 0, 1) times each vertex's weight,
+ * x += g_j w_v (sealed_v - x), every operation rounded to float32 as the Python reference
+ * (contract/closure.py, guide_frames) computes it. `from` and `span` are float32 already
+ * (from, to - from). A frame or vertex whose pull is 0 is left as it is (adding 0 changes nothing).
+ */
+export function guideFrames(frames: Float32Array, p: ArrayLike<number>, pose: Float32Array, from: number, span: number): void {
+  const V = pose.length / 4, size = 3 * V;
+  if (frames.length !== p.length * size) throw new RangeError(`guideFrames: ${frames.length} values are not ${p.length} frames of ${V} vertices`);
+  const f = Math.fround;
+  for (let j = 0; j < p.length; j++) {
+    const q = f(f(p[j] - from) / span);
+    const g = q < 0 ? 0 : q > 1 ? 1 : q; // NaN stays NaN, as numpy's clip leaves it
+    if (g === 0) continue;
+    for (let v = 0, o = j * size; v < V; v++, o += 3) {
+      const gw = f(g * pose[4 * v + 3]);
+      if (gw === 0) continue;
+      frames[o] = frames[o] + f(gw * f(pose[4 * v] - frames[o]));
+      frames[o + 1] = frames[o + 1] + f(gw * f(pose[4 * v + 1] - frames[o + 1]));
+      frames[o + 2] = frames[o + 2] + f(gw * f(pose[4 * v + 2] - frames[o + 2]));
+    }
   }
 }
 

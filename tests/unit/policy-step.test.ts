@@ -5,7 +5,7 @@ import { accumulate, accumulateInto, maxScaledNorm } from '../../src/core/action
 import { ddimStep } from '../../src/core/ddim';
 import { validateManifest, type Manifest } from '../../src/core/manifest';
 import { gaussianNoise, PolicyStream, type PolicyGraphs, type StepRecord } from '../../src/core/policy';
-import { MODEL_DIR } from './golden';
+import { maxAbs, MODEL_DIR } from './golden';
 
 // The policy step reuses its buffers (sample, history, noise) from step to step; these tests hold
 // it to the plain computation: same frames, a history that is the newest N_obs states, frames
@@ -86,6 +86,62 @@ describe('PolicyStream step', () => {
   it('refuses a noise source of the wrong length with the step it failed on', async () => {
     const loop = new PolicyStream(base, template, echoGraphs(base), (_k, n) => new Float32Array(n - 1));
     await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow(/gave \d+ values for step 0, the step needs \d+/);
+  });
+});
+
+/** The manifest as a guided model's (contract section 6a): a closure block, its detector graph. */
+function guidedManifest(m: Manifest): Manifest {
+  const H = m.windows.horizon;
+  return {
+    ...m,
+    graphs: { ...m.graphs, closure: { file: 'closure.onnx', inputs: [{ name: 'audio_features', shape: ['batch', H, 4], dtype: 'float32' }], outputs: [{ name: 'closure', shape: ['batch', H], dtype: 'float32' }] } },
+    closure: { graph: 'closure', pose: { file: 'closure.bin', dtype: 'float32', shape: [m.vertex_count, 4] }, from: 0.1, to: 0.6 },
+  };
+}
+
+/** A pose pulling every vertex toward a shifted template, weights from 0 to 1. */
+const pose = Float32Array.from({ length: 4 * base.vertex_count }, (_, i) => (i % 4 === 3 ? (i >> 2) % 5 / 4 : template[3 * (i >> 2) + (i % 4)] + 0.004));
+
+/** Echo graphs with a detector whose probabilities span the guidance range, varying with the features. */
+function guidedGraphs(m: Manifest): PolicyGraphs {
+  return { ...echoGraphs(m), closure: async (feats) => Float32Array.from({ length: m.windows.horizon }, (_, h) => 0.35 + 0.3 * Math.sin(h + feats[h])) };
+}
+
+describe('PolicyStream with closure guidance', () => {
+  const m = guidedManifest(withWindows(10, 3));
+
+  it('switched off, draws exactly the frames of the same model without guidance', async () => {
+    const plain = await run(withWindows(10, 3), 4, false);
+    const loop = new PolicyStream(m, template, guidedGraphs(m), gaussianNoise(5), { closurePose: pose });
+    expect([loop.hasClosureGuidance, loop.closureGuidance]).toEqual([true, true]);
+    loop.closureGuidance = false;
+    loop.ddimSteps = 2;
+    for (let k = 0; k < 4; k++) expect(Array.from(await loop.step(audio(k, loop.audioWindow)))).toEqual(Array.from(plain[k]));
+  });
+
+  it('emits the guided frames and keeps them in its history', async () => {
+    const loop = new PolicyStream(m, template, guidedGraphs(m), gaussianNoise(5), { closurePose: pose });
+    loop.ddimSteps = 2;
+    const records: StepRecord[] = [];
+    const frames: Float32Array[] = [];
+    for (let k = 0; k < 3; k++) frames.push(await loop.step(audio(k, loop.audioWindow), (r) => records.push(r)));
+    const plain = await run(withWindows(10, 3), 1, false);
+    expect(maxAbs(frames[0], plain[0])).toBeGreaterThan(1e-4);
+    expect(records[0].closure).toHaveLength(m.windows.horizon);
+    expect(records[0].frames).toBe(frames[0]);
+    // The next step observes the guided frames: its newest state is the last guided frame.
+    expect(Array.from(records[1].states.subarray((m.windows.n_obs - 1) * V3))).toEqual(Array.from(frames[0].subarray((m.windows.n_act - 1) * V3)));
+  });
+
+  it('refuses a guided model without its pose, a pose without guidance, and a pose of the wrong size', () => {
+    expect(() => new PolicyStream(m, template, guidedGraphs(m))).toThrow(/closure guidance \(manifest closure\): pass its pose \(closure.bin\) as options.closurePose/);
+    expect(() => new PolicyStream(base, template, echoGraphs(base), undefined, { closurePose: pose })).toThrow(/the manifest has no closure guidance/);
+    expect(() => new PolicyStream(m, template, guidedGraphs(m), undefined, { closurePose: pose.subarray(4) })).toThrow(/the closure pose has \d+ values, the manifest's \d+ vertices need \d+/);
+  });
+
+  it('says so when the graphs have no closure detector', async () => {
+    const loop = new PolicyStream(m, template, echoGraphs(m), gaussianNoise(5), { closurePose: pose });
+    await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow(/the graphs have no closure detector/);
   });
 });
 
