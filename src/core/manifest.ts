@@ -150,6 +150,12 @@ export function validateManifest(raw: unknown, url: string): Manifest {
       'Re-export the model with the matching training code, or update the app.');
   }
   const v1 = m.schema_version === 1;
+  // Guidance is schema 3's: an older manifest runs unguided whatever it carries (as the Python
+  // reader does), so its closure fields are dropped before anything reads or fetches them.
+  if (m.schema_version < CLOSURE_SCHEMA_VERSION) {
+    delete m.closure;
+    if (isObject(m.graphs)) delete m.graphs.closure;
+  }
   const num = (path: string, v: unknown, test: (x: number) => boolean, what: string) => {
     if (typeof v !== 'number' || !Number.isFinite(v) || !test(v)) fail(`${path} must be ${what} (got ${JSON.stringify(v)})`);
   };
@@ -294,15 +300,13 @@ function validateGraphs(m: Manifest, fail: (msg: string) => void): void {
 
 /**
  * Closure guidance (contract section 6a): the detector graph and the `closure` block come
- * together, in a schema-3 manifest, with a [vertex_count, 4] float32 pose and 0 <= from < to <= 1.
+ * together, with a [vertex_count, 4] float32 pose and 0 <= from < to <= 1 (older schemas have
+ * none: validateManifest drops the fields first).
  * A half-present guidance would draw frames that match neither the guided nor the plain loop.
  */
 function validateClosure(m: Manifest, fail: (msg: string) => void): void {
   const graph = m.graphs?.closure, c = m.closure as unknown;
   if (graph === undefined && c === undefined) return;
-  if (m.schema_version < CLOSURE_SCHEMA_VERSION) {
-    fail(`${c !== undefined ? 'closure' : 'graphs.closure'} is closure guidance, which needs schema_version ${CLOSURE_SCHEMA_VERSION} (this manifest says ${m.schema_version}); re-export with the current training code`);
-  }
   if (c === undefined) return void fail('graphs.closure is present but the closure block is missing: a guided model has both (contract section 6a)');
   if (graph === undefined) fail('closure is present but graphs.closure is missing: a guided model has both (contract section 6a)');
   if (!isObject(c)) return void fail(`closure must be an object {graph, pose, from, to} (got ${JSON.stringify(c)})`);

@@ -120,11 +120,18 @@ describe('closure guidance in the manifest (schema 3)', () => {
     expect(modelFiles(validateManifest(raw(), 'manifest.json')).map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', m.template.file]);
   });
 
+  it('runs a schema-2 manifest unguided, whatever closure fields it carries (as the Python reader does)', () => {
+    const m = guided();
+    m.schema_version = 2;
+    const read = validateManifest(m, 'manifest.json');
+    expect([read.closure, read.graphs.closure]).toEqual([undefined, undefined]);
+    expect(modelFiles(read).map((f) => f.file)).not.toContain('closure.bin');
+  });
+
   const V = raw().vertex_count;
   it.each([
     ['a detector graph without the closure block', (m: Manifest) => { delete m.closure; }, /graphs.closure is present but the closure block is missing/],
     ['a closure block without its graph', (m: Manifest) => { delete m.graphs.closure; }, /closure is present but graphs.closure is missing/],
-    ['guidance in a schema-2 manifest', (m: Manifest) => { m.schema_version = 2; }, /closure is closure guidance, which needs schema_version 3 \(this manifest says 2\)/],
     ['a block that names another graph', (m: Manifest) => { (m.closure as { graph: string }).graph = 'viseme'; }, /closure.graph is "viseme", expected "closure"/],
     ['detector features of another width than the encoder\'s', (m: Manifest) => { m.graphs.closure!.inputs[0].shape[2] = 64; }, /graphs.closure audio_features has shape \["batch",16,64\], expected \["batch",16,128\]/],
     ['a detector output that is not one value per horizon row', (m: Manifest) => { m.graphs.closure!.outputs[0].shape = ['batch', 16, 1]; }, /graphs.closure closure has shape \["batch",16,1\], expected \["batch",16\]/],
