@@ -145,6 +145,14 @@ export class PolicyStream {
     if (!timesteps) throw new RangeError(`this model supports DDIM step counts ${Object.keys(this.timestepTable).join(', ')}, not ${this.ddimSteps}`);
     const features = await this.graphs.encodeAudio(window);
     const observation = await this.graphs.observe(this.history, features);
+    // The detector runs with the other graphs, before the step changes any state: a step that
+    // fails (WebGPU lost) can be redone from the same state.
+    let closure: Float32Array | undefined;
+    if (this.guide && this.closureGuidance) {
+      if (!this.graphs.closure) throw new Error('closure guidance is on, but the graphs have no closure detector (closure.onnx)');
+      closure = await this.graphs.closure(features);
+      if (closure.length !== this.horizon) throw new RangeError(`the closure detector gave ${closure.length} probabilities, the horizon is ${this.horizon}`);
+    }
     const sample = this.sample;
     if (!this.noiseReady) this.drawNoise();
     this.noiseReady = false;
@@ -163,13 +171,7 @@ export class PolicyStream {
     const executed = sample.subarray(from, to);
     const frames = new Float32Array(this.nAct * this.frameSize);
     this.clampedActions += accumulateInto(this.current, executed, this.template, this.action, frames);
-    let closure: Float32Array | undefined;
-    if (this.guide && this.closureGuidance) {
-      if (!this.graphs.closure) throw new Error('closure guidance is on, but the graphs have no closure detector (closure.onnx)');
-      closure = await this.graphs.closure(features);
-      if (closure.length !== this.horizon) throw new RangeError(`the closure detector gave ${closure.length} probabilities, the horizon is ${this.horizon}`);
-      guideFrames(frames, closure.subarray(this.nObs - 1, this.nObs - 1 + this.nAct), this.guide.pose, this.guide.from, this.guide.span);
-    }
+    if (closure) guideFrames(frames, closure.subarray(this.nObs - 1, this.nObs - 1 + this.nAct), this.guide!.pose, this.guide!.from, this.guide!.span);
     if (record) {
       record({
         c: this.c, audioWindowStart: this.windows.audioWindowStart(this.c), audioWindow: window, audioFeatures: features,

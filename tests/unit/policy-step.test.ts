@@ -139,6 +139,20 @@ describe('PolicyStream with closure guidance', () => {
     expect(() => new PolicyStream(m, template, guidedGraphs(m), undefined, { closurePose: pose.subarray(4) })).toThrow(/the closure pose has \d+ values, the manifest's \d+ vertices need \d+/);
   });
 
+  it('a step whose detector fails changes nothing: redone, it gives the same frames (the worker redoes it on WASM)', async () => {
+    const fresh = new PolicyStream(m, template, guidedGraphs(m), gaussianNoise(5), { closurePose: pose });
+    fresh.ddimSteps = 2;
+    const expected = await fresh.step(audio(0, fresh.audioWindow));
+    let fail = true;
+    const flaky = { ...guidedGraphs(m), closure: (f: Float32Array) => (fail ? Promise.reject(new Error('device lost')) : guidedGraphs(m).closure!(f)) };
+    const loop = new PolicyStream(m, template, flaky, gaussianNoise(5), { closurePose: pose });
+    loop.ddimSteps = 2;
+    await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow('device lost');
+    fail = false;
+    expect(Array.from(await loop.step(audio(0, loop.audioWindow)))).toEqual(Array.from(expected));
+    expect([loop.c, loop.stepIndex, loop.clampedActions]).toEqual([fresh.c, fresh.stepIndex, fresh.clampedActions]);
+  });
+
   it('says so when the graphs have no closure detector', async () => {
     const loop = new PolicyStream(m, template, echoGraphs(m), gaussianNoise(5), { closurePose: pose });
     await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow(/the graphs have no closure detector/);
