@@ -26,11 +26,7 @@ if (!scope.name?.startsWith('em-pthread')) {
   scope.onmessage = (e) => void handle(e.data);
 }
 
-/**
- * The init message, with what a guided model (contract section 6a) adds: its closure detector
- * among the graphs and its sealed-lips pose (closure.bin, vertex_count x [x, y, z, weight]).
- */
-type InitMessage = Extract<ToWorker, { type: 'init' }> & { graphs: GraphBuffers; closurePose?: Float32Array };
+type InitMessage = Extract<ToWorker, { type: 'init' }>;
 
 let manifest: Manifest | undefined;
 let buffers: GraphBuffers | undefined;

@@ -13,9 +13,12 @@ export type ToWorker =
   | {
       type: 'init';
       manifest: Manifest;
-      graphs: Record<'audio_encoder' | 'perception' | 'denoiser', ArrayBuffer>;
+      /** The model's graphs; `closure` only for a model with closure guidance (contract section 6a). */
+      graphs: Record<'audio_encoder' | 'perception' | 'denoiser', ArrayBuffer> & { closure?: ArrayBuffer };
       /** Rest positions of the driven mesh (vertex_count*3). */
       template: Float32Array;
+      /** A guided model's sealed-lips pose (closure.bin: vertex_count x [x, y, z, weight]). */
+      closurePose?: Float32Array;
       backend: BackendPreference;
       /** WASM threads; 0 = choose (needs cross-origin isolation to exceed 1). */
       threads: number;

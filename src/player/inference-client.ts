@@ -74,6 +74,7 @@ export class InferenceClient {
     // The graphs are kept (copies go to each worker), so a dead worker can be replaced.
     const init: InitMessage = {
       type: 'init', manifest: model.manifest, graphs: { ...model.graphs }, template: template.slice(),
+      closurePose: model.closurePose?.slice(),
       backend: opts.backend ?? 'auto', threads: opts.threads ?? 0, wasmPaths: opts.wasmPaths,
       cores: navigator.hardwareConcurrency,
     };
@@ -97,7 +98,9 @@ export class InferenceClient {
       worker.onerror = (e) => reject(new FacePolicyError('model-load-failed', `The inference worker could not start: ${e.message}`));
     });
     const graphs = Object.fromEntries(Object.entries(this.init.graphs).map(([k, b]) => [k, b.slice(0)])) as InitMessage['graphs'];
-    worker.postMessage({ ...this.init, graphs, template: this.init.template.slice() } satisfies ToWorker, Object.values(graphs));
+    worker.postMessage({
+      ...this.init, graphs, template: this.init.template.slice(), closurePose: this.init.closurePose?.slice(),
+    } satisfies ToWorker, Object.values(graphs));
     return ready.then((info) => {
       worker.onmessage = (e: MessageEvent<FromWorker>) => {
         if (worker !== this.worker) return;
