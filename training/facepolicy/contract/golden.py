@@ -97,3 +97,50 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closu
               "frames": g.add("stream/frames", result.frames), "clamped_actions": result.clamped_actions}
     g.finish({"cases": cases, "stream": stream, "tolerance": {"graphs": 1e-4, "stream_frames_m": 1e-5}})
     return {"file": "golden/index.json"}
+
+
+def rerun_golden_stream(folder: Path, runtime) -> None:
+    """Runs the folder's golden stream again through `runtime` (same audio, same stored noise,
+    same K and noise scale) and rewrites its frames and step tensors, with the closure graph's
+    case and each step's probabilities when the runtime is guided: for a folder whose loop
+    changed after export (closure-probe)."""
+    gdir = folder / "golden"
+    index = json.loads((gdir / "index.json").read_text())
+
+    def tensor(name):
+        spec = index["tensors"][name]
+        return np.fromfile(gdir / spec["file"], "<" + {"float32": "f4", "int64": "i8"}[spec["dtype"]]).reshape(spec["shape"])
+
+    g = GoldenWriter(gdir)
+    g.index = index
+    s = index["stream"]
+    noises = [tensor(step["noise"]) for step in s["steps"]]
+    result = run_stream(runtime, tensor(s["audio"]), ddim_steps=s["ddim_steps"], noise=lambda i, shape: noises[i],
+                        record=True, initial_noise_scale=s.get("noise_scale"), n_frames=s["n_frames"])
+    for i, (step, rec) in enumerate(zip(s["steps"], result.steps)):
+        step.pop("frames", None)  # older exports stored each step's frames; they would be stale now
+        for k in STEP_TENSORS + ("closure",):
+            if k in rec:
+                step[k] = g.add(f"stream/step{i}/{k}", rec[k])
+    s["frames"] = g.add("stream/frames", result.frames)
+    s["clamped_actions"] = result.clamped_actions
+    if runtime.contract.closure is not None:
+        feats = index["cases"]["audio_encoder"]["outputs"]["audio_features"]
+        index["cases"]["closure"] = {"inputs": {"audio_features": feats},
+                                     "outputs": {"closure": g.add("closure/closure", runtime.closure(tensor(feats)[0])[None])}}
+    used = set(_names(index["cases"])) | set(_names(index["stream"]))
+    for name in set(index["tensors"]) - used:  # e.g. per-step frames of older exports
+        (gdir / index["tensors"].pop(name)["file"]).unlink(missing_ok=True)
+    g.finish({})
+
+
+def _names(block):
+    """Every string inside a golden index block (the tensor names it refers to, among others)."""
+    if isinstance(block, str):
+        yield block
+    elif isinstance(block, dict):
+        for v in block.values():
+            yield from _names(v)
+    elif isinstance(block, list):
+        for v in block:
+            yield from _names(v)

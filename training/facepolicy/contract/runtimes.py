@@ -27,11 +27,12 @@ def read_pose(path: Path, vertex_count: int) -> np.ndarray:
 class OnnxRuntime:
     """The ONNX graphs of a model folder (onnxruntime, CPU), read through its manifest; or, with
     `contract`, `template` and `files` given (and `pose_file` for a contract with closure
-    guidance), graphs that have no manifest yet (while an export writes its golden vectors)."""
+    guidance), graphs that have no manifest yet (while an export writes its golden vectors).
+    verify=False skips the files' hashes (a folder being written whose hashes are not final)."""
 
     def __init__(self, folder: str | Path, threads: int = 2, contract: Contract | None = None,
                  template: np.ndarray | None = None, files: dict[str, str] | None = None,
-                 pose_file: str | None = None):
+                 pose_file: str | None = None, verify: bool = True):
         import onnxruntime as ort
 
         from ..template import load_template
@@ -39,7 +40,7 @@ class OnnxRuntime:
         folder = Path(folder)
         self.manifest = None
         if contract is None:
-            self.manifest = read_manifest(folder)
+            self.manifest = read_manifest(folder, verify)
             contract = Contract.from_manifest(self.manifest, str(folder / "manifest.json"))
             template_file = folder / self.manifest["template"]["file"]
             if template_file.name != "template.glb":  # load_template reads the folder's template.glb

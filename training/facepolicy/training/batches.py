@@ -35,6 +35,20 @@ def make_example(cfg: ModelConfig, template: np.ndarray, audio: np.ndarray, vert
     }
 
 
+def augmented_loader(ds, silence_pad: float, augment_share: float):
+    """load(seq_id, rng) for a SequencePool: a dataset sequence, padded with silence (the face at
+    rest there) for a `silence_pad` share of draws and microphone-augmented for `augment_share`."""
+    from ..datasets import augment, pad_with_silence
+
+    def load(seq_id, r):
+        seq = ds[seq_id]
+        if silence_pad > 0 and r.random() < silence_pad:  # no draw when off: old recipes replay exactly
+            seq = pad_with_silence(seq, r, ds.template, sample_rate=ds.sample_rate, fps=ds.fps)
+        return augment(seq, r) if r.random() < augment_share else seq
+
+    return load
+
+
 class SequencePool:
     """A fixed number of (augmented) sequences; `refresh` swaps a few for new draws."""
 

@@ -88,12 +88,11 @@ def train(ds, tc: TrainConfig) -> int:
     import torch.distributed as dist
     from tqdm import tqdm
 
-    from ..datasets import augment, pad_with_silence
     from ..files import TRAINING_INFO, write_json_atomic
     from ..model.checkpoint import CheckpointError, check_config, read_checkpoint, save_checkpoint
     from ..model.config import ModelConfig
     from ..model.face_policy import FacePolicy, count_parameters
-    from .batches import SequencePool
+    from .batches import SequencePool, augmented_loader
 
     # --- processes and devices --------------------------------------------------------------
     ddp = "WORLD_SIZE" in os.environ  # set by torchrun, also for a single process
@@ -160,12 +159,7 @@ def train(ds, tc: TrainConfig) -> int:
               f"device {device}{' x%d (DDP)' % dist.get_world_size() if ddp else ''}")
 
     # --- data: a background thread keeps a queue of ready batches ---------------------------------
-    def load(seq_id, r):
-        seq = ds[seq_id]
-        if tc.silence_pad > 0 and r.random() < tc.silence_pad:  # no draw when off: old recipes replay exactly
-            seq = pad_with_silence(seq, r, ds.template, sample_rate=ds.sample_rate, fps=ds.fps)
-        return augment(seq, r) if r.random() < tc.augment else seq
-
+    load = augmented_loader(ds, tc.silence_pad, tc.augment)
     draw_weights = ds.draw_weights("train") if hasattr(ds, "draw_weights") else None
     pool = SequencePool(load, train_ids, tc.pool, rng, draw_weights)
     batches: queue.Queue = queue.Queue(maxsize=4)
