@@ -63,17 +63,19 @@ test('graph calls per model, onnxruntime-web WASM in Node, 1 thread', async () =
   ort.env.wasm.numThreads = 1;
   const dirs = [MODEL_DIR, ...(process.env.BENCH_COMPARE_MODELS ?? '').split(',').map((d) => d.trim()).filter(Boolean).map((d) => resolve(d))];
   const speech = readPcm16(fixture('speech_48k.wav'));
-  const models: { dir: string; m: Manifest; graphs: OrtGraphs; window: Float32Array; states: Float32Array; noisy: Float32Array; ms: Record<GraphName, number[]> }[] = [];
+  const models: { dir: string; m: Manifest; graphs: OrtGraphs; window: Float32Array; states: Float32Array; noisy: Float32Array; ms: Record<GraphName, number[]>; closureMs: number[] }[] = [];
   for (const dir of dirs) {
     const m = validateManifest(JSON.parse(readFileSync(resolve(dir, 'manifest.json'), 'utf8')), resolve(dir, 'manifest.json'));
-    const bytes = (g: GraphName) => { const b = readFileSync(resolve(dir, m.graphs[g].file)); return b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength) as ArrayBuffer; };
-    const graphs = await OrtGraphs.create(ort as never, m, { audio_encoder: bytes('audio_encoder'), perception: bytes('perception'), denoiser: bytes('denoiser') }, 'wasm');
+    const bytes = (file: string) => { const b = readFileSync(resolve(dir, file)); return b.buffer.slice(b.byteOffset, b.byteOffset + b.byteLength) as ArrayBuffer; };
+    const buffers = Object.fromEntries(GRAPH_NAMES.map((g) => [g, bytes(m.graphs[g].file)])) as Record<GraphName, ArrayBuffer>;
+    // A guided model (contract section 6a) brings its closure detector, timed beside the others.
+    const graphs = await OrtGraphs.create(ort as never, m, m.graphs.closure ? { ...buffers, closure: bytes(m.graphs.closure.file) } : buffers, 'wasm');
     // Speech from the middle of the sentence, 48 kHz taken every third sample (speed does not depend on the values).
     const window = Float32Array.from({ length: m.windows.audio_window }, (_, i) => speech.samples[(speech.samples.length >> 2) + 3 * i] ?? 0);
     const V3 = m.vertex_count * 3;
     const states = Float32Array.from({ length: m.windows.n_obs * V3 }, (_, i) => 0.01 * Math.sin(i));
     const noisy = Float32Array.from({ length: m.windows.horizon * V3 }, (_, i) => Math.sin(i * 0.7));
-    models.push({ dir, m, graphs, window, states, noisy, ms: { audio_encoder: [], perception: [], denoiser: [] } });
+    models.push({ dir, m, graphs, window, states, noisy, ms: { audio_encoder: [], perception: [], denoiser: [] }, closureMs: [] });
   }
   const REPEAT = 40, SKIP_FIRST = 3;
   for (let r = 0; r < REPEAT + SKIP_FIRST; r++) {
@@ -85,7 +87,10 @@ test('graph calls per model, onnxruntime-web WASM in Node, 1 thread', async () =
       const t2 = performance.now();
       await x.graphs.predictNoise(x.noisy, x.m.scheduler.train_timesteps - 1, obs);
       const t3 = performance.now();
+      if (x.graphs.closure) await x.graphs.closure(feats);
+      const t4 = performance.now();
       if (r >= SKIP_FIRST) { x.ms.audio_encoder.push(t1 - t0); x.ms.perception.push(t2 - t1); x.ms.denoiser.push(t3 - t2); }
+      if (r >= SKIP_FIRST && x.graphs.closure) x.closureMs.push(t4 - t3);
     }
   }
   for (const x of models) await x.graphs.release();
@@ -95,15 +100,16 @@ test('graph calls per model, onnxruntime-web WASM in Node, 1 thread', async () =
     const fresh = Math.round((x.m.windows.n_act * x.m.sample_rate) / x.m.fps);
     return {
       model: x.m.name, encoder: String((x.m as { config?: { audio_encoder?: string } }).config?.audio_encoder ?? '?'), window: x.m.windows.audio_window, fresh, k, st,
-      graphsPerStep: st.audio_encoder.p50 + st.perception.p50 + k * st.denoiser.p50,
+      closure: x.closureMs.length ? stats(x.closureMs) : null,
+      graphsPerStep: st.audio_encoder.p50 + st.perception.p50 + k * st.denoiser.p50 + (x.closureMs.length ? stats(x.closureMs).p50 : 0),
     };
   });
   const text = [
     `onnxruntime-web ${JSON.parse(readFileSync(resolve(ROOT, 'node_modules/onnxruntime-web/package.json'), 'utf8')).version}, WASM, 1 thread, in Node; ${REPEAT} interleaved calls of each graph per model (the first ${SKIP_FIRST} left out). ms.`,
     '',
-    table(['model', 'audio encoder', 'samples read a step (new)', 'audio enc. p50 (p95, min)', 'perception p50 (p95)', 'denoiser call p50 (p95)', 'K', 'graphs per step p50'],
+    table(['model', 'audio encoder', 'samples read a step (new)', 'audio enc. p50 (p95, min)', 'perception p50 (p95)', 'denoiser call p50 (p95)', 'K', 'closure detector p50', 'graphs per step p50'],
       rows.map((r) => [r.model, r.encoder, `${r.window} (${r.fresh}, ${f((100 * r.fresh) / r.window, 0)} %)`, `${f(r.st.audio_encoder.p50)} (${f(r.st.audio_encoder.p95)}, ${f(r.st.audio_encoder.min)})`,
-        `${f(r.st.perception.p50)} (${f(r.st.perception.p95)})`, `${f(r.st.denoiser.p50)} (${f(r.st.denoiser.p95)})`, r.k, f(r.graphsPerStep)])),
+        `${f(r.st.perception.p50)} (${f(r.st.perception.p95)})`, `${f(r.st.denoiser.p50)} (${f(r.st.denoiser.p95)})`, r.k, r.closure ? f(r.closure.p50) : '—', f(r.graphsPerStep)])),
     '',
     ...rows.map((r) => budget(`${r.model}: audio encoder ≤ ${AUDIO_ENCODER_BAR_MS} ms per step (WASM, 1 thread, Node)`, `p50 ${f(r.st.audio_encoder.p50)} ms, p95 ${f(r.st.audio_encoder.p95)} ms`, r.st.audio_encoder.p50 <= AUDIO_ENCODER_BAR_MS)),
   ].join('\n');
