@@ -13,7 +13,7 @@ import numpy as np
 
 from ..contract.stream import add_sampling_arguments
 from ..cores import passive_omp_wait
-from .sources import add_source_arguments
+from .sources import add_closure_arguments, add_source_arguments
 
 UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm², abs)", 1e6),
          "ufve": ("UFVE (mm)", 1e3), "lip_jerk": ("lip jerk (m/s³)", 1.0)}
@@ -22,6 +22,7 @@ UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm�
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_source_arguments(p)
     add_sampling_arguments(p)
+    add_closure_arguments(p)
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
@@ -92,7 +93,7 @@ def run(args) -> int:
     from ..datasets import open_dataset
     from ..files import write_json_atomic
     from ..template import SHIPPED_TEMPLATE, load_template
-    from .sources import open_policy
+    from .sources import closure_choice, guidance_of, open_policy, with_closure
 
     ds = open_dataset(args.data)
     ids = ds.ids(args.split)[:: args.stride]
@@ -106,7 +107,15 @@ def run(args) -> int:
         name, template_dir = f"3DFacePolicy ({args.checkpoint})", args.template or SHIPPED_TEMPLATE
     if runtime.template.shape != np.asarray(ds.template).shape or not np.allclose(runtime.template, ds.template, atol=1e-6):
         raise SystemExit(f"{args.data}: the dataset's template is not the model's template; metrics would be meaningless")
+    from .conditions import RealVoiceError
+
+    try:
+        runtime = with_closure(runtime, load_template(template_dir), closure_choice(args))
+    except RealVoiceError as exc:
+        raise SystemExit(f"eval: {exc}") from exc
+    guidance = guidance_of(runtime)
     steps = args.ddim_steps or runtime.contract.ddim_steps
+    name += f", closure guidance {guidance[0]:g}-{guidance[1]:g}" if guidance else ""
     results = {f"{name}, K={steps}": evaluate_runtime(runtime, ds, ids, steps, args.seed,
                                                       initial_noise_scale=args.initial_noise_scale)}
     if not args.no_baselines:
@@ -121,5 +130,5 @@ def run(args) -> int:
             print(markdown_table({k: r["by_voice_family"][fam] for k, r in results.items() if fam in r.get("by_voice_family", {})}))
     if args.json:
         write_json_atomic(args.json, {"data": args.data, "split": args.split, "sequences": len(ids),
-                                      "ddim_steps": steps, "results": results})
+                                      "ddim_steps": steps, "closure_guidance": guidance, "results": results})
     return 0
