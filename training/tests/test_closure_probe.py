@@ -73,3 +73,19 @@ def test_misuse_is_a_message(probed, tmp_path):
     with pytest.raises(SystemExit, match="from < to|from 0.7, to 0.3"):
         main(["closure-probe", str(MODEL), "--data", str(corpus), "--out", str(tmp_path / "y"), "--closure-guidance", "0.7", "0.3"])
     assert not (tmp_path / "y").exists()
+
+
+def test_the_exported_detector_computes_what_was_fitted():
+    import torch
+
+    from facepolicy.training.closure_probe import Probe
+
+    rng = np.random.default_rng(0)
+    feats = rng.standard_normal((40, 16, 8)).astype(np.float32)
+    sealed = (feats[..., 0] + np.roll(feats[..., 1], 1, axis=1) > 1).astype(np.float32)  # needs the neighbour row
+    probe = Probe(8, context=1, hidden=16, seed=0)
+    probe.fit(feats, sealed, epochs=200)
+    with torch.no_grad():
+        graph = probe.graph_module()(torch.from_numpy(feats)).numpy()
+    np.testing.assert_allclose(graph, probe.predict(feats), atol=1e-5)
+    assert np.mean((probe.predict(feats) > 0.5) == (sealed > 0)) > 0.9  # it learned the rule, context included

@@ -1,6 +1,7 @@
 """`facepolicy closure-probe`: closure guidance (docs/model-contract.md 6a) for a model folder that
-is already exported, with no checkpoint needed: a logistic probe on the model's own audio features
-(its audio encoder graph, frozen) learns which horizon rows show sealed lips (/p b m/), and the
+is already exported, with no checkpoint needed: a small probe on the model's own audio features
+(its audio encoder graph, frozen; each row seen with its neighbours) learns which horizon rows
+show sealed lips (/p b m/), and the
 folder is written again with the probe as its closure graph, the sealed-lips pose, a schema-3
 manifest and a golden run that includes the guidance. The model's three graphs are not changed.
 
@@ -20,7 +21,7 @@ from ..animation.visemes import VISEME_ID
 from ..contract.closure import GRAPH, POSE_FILE, VISEME, ClosureRange, manifest_block, sealed_lips_pose, write_pose
 from ..contract.windows import audio_window, first_horizon_frame
 
-PROBE_METHOD = "logistic probe on the frozen audio features"
+PROBE_METHOD = "probe (one hidden layer over each row and its neighbours) on the frozen audio features"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,7 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="model folder to write (the model with closure guidance)")
     p.add_argument("--closure-guidance", type=float, nargs=2, metavar=("FROM", "TO"), required=True,
                    help="guidance strength clamp((p - FROM) / (TO - FROM), 0, 1) written to the manifest")
-    p.add_argument("--windows", type=int, default=4000, help="training windows drawn (each gives H labelled rows)")
+    p.add_argument("--windows", type=int, default=12000, help="training windows drawn (each gives H labelled rows)")
+    p.add_argument("--context", type=int, default=1, help="rows on each side the detector sees (a Conv1d's half-width)")
+    p.add_argument("--hidden", type=int, default=64, help="width of the detector's hidden layer")
     p.add_argument("--val-windows", type=int, default=800)
     p.add_argument("--silence-pad", type=float, default=0.5, help="share of draws padded with silence, as in training")
     p.add_argument("--augment", type=float, default=0.8, help="share of draws microphone-augmented, as in training")
@@ -40,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def draw_rows(runtime, ds, split: str, n_windows: int, rng, silence_pad: float, augment: float,
               batch: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """(features (N*H, A), sealed (N*H,) 0/1) of `n_windows` policy-step windows drawn as training
+    """(features (N, H, A), sealed (N, H) 0/1) of `n_windows` policy-step windows drawn as training
     draws them; row h is labelled with the viseme of the frame its action produces (x^{n0+h+1})."""
     from .batches import SequencePool, augmented_loader
 
@@ -63,25 +66,75 @@ def draw_rows(runtime, ds, split: str, n_windows: int, rng, silence_pad: float, 
             inside = (frames >= 0) & (frames < len(vis))
             rows.append(np.where(inside, vis[np.clip(frames, 0, len(vis) - 1)], 0) == VISEME_ID[VISEME])
             windows.append(audio_window(c, seq.audio, cf))
-        feats.append(session.run(None, {"audio": np.stack(windows).astype(np.float32)})[0].reshape(-1, session.get_outputs()[0].shape[-1]))
-        labels.append(np.concatenate(rows))
-    return np.concatenate(feats), np.concatenate(labels).astype(np.float32)
+        feats.append(session.run(None, {"audio": np.stack(windows).astype(np.float32)})[0])
+        labels.append(np.stack(rows))
+    return np.concatenate(feats).astype(np.float32), np.concatenate(labels).astype(np.float32)
 
 
-def fit_probe(x: np.ndarray, y: np.ndarray, seed: int, epochs: int = 400):
-    """Logistic regression (weight decay 1e-4), full batch: a torch Linear(A, 1) and its loss."""
-    import torch
+def with_context(f: np.ndarray, k: int) -> np.ndarray:
+    """(N, H, A) -> (N, H, (2k+1) A): each row beside its k neighbours on each side (zeros past the
+    horizon's ends), as a Conv1d of kernel 2k+1 with zero padding sees it."""
+    padded = np.pad(f, ((0, 0), (k, k), (0, 0)))
+    return np.concatenate([padded[:, i:i + f.shape[1]] for i in range(2 * k + 1)], axis=-1)
 
-    torch.manual_seed(seed)
-    lin = torch.nn.Linear(x.shape[1], 1)
-    xs, ys = torch.from_numpy(x), torch.from_numpy(y)
-    opt = torch.optim.Adam(lin.parameters(), lr=1e-2, weight_decay=1e-4)
-    for _ in range(epochs):
-        opt.zero_grad()
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(lin(xs)[:, 0], ys)
-        loss.backward()
-        opt.step()
-    return lin, loss.item()
+
+class Probe:
+    """The closure detector: rows in context -> hidden GELU layer -> sigmoid, fitted as dense
+    layers on with_context() rows and exported as the equivalent Conv1d graph."""
+
+    def __init__(self, audio_dim: int, context: int, hidden: int, seed: int):
+        import torch
+
+        torch.manual_seed(seed)
+        self.context, self.audio_dim = context, audio_dim
+        self.net = torch.nn.Sequential(torch.nn.Linear((2 * context + 1) * audio_dim, hidden), torch.nn.GELU(),
+                                       torch.nn.Linear(hidden, 1))
+
+    def fit(self, feats: np.ndarray, sealed: np.ndarray, epochs: int = 400) -> float:
+        """Full-batch Adam on the binary cross-entropy (weight decay 1e-4); the final loss."""
+        import torch
+
+        x = torch.from_numpy(with_context(feats, self.context).reshape(-1, self.net[0].in_features))
+        y = torch.from_numpy(sealed.reshape(-1))
+        opt = torch.optim.Adam(self.net.parameters(), lr=3e-3, weight_decay=1e-4)
+        for _ in range(epochs):
+            opt.zero_grad()
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(self.net(x)[:, 0], y)
+            loss.backward()
+            opt.step()
+        return loss.item()
+
+    def predict(self, feats: np.ndarray) -> np.ndarray:
+        import torch
+
+        x = torch.from_numpy(with_context(feats, self.context))
+        with torch.no_grad():
+            return torch.sigmoid(self.net(x)[..., 0]).numpy()
+
+    def graph_module(self):
+        """The same function as a torch module on (batch, H, A) features, for the ONNX export."""
+        import torch
+
+        k, a = self.context, self.audio_dim
+        first, last = self.net[0], self.net[2]
+        conv1 = torch.nn.Conv1d(a, first.out_features, 2 * k + 1, padding=k)
+        conv2 = torch.nn.Conv1d(first.out_features, 1, 1)
+        with torch.no_grad():  # the dense weight's column block i is the kernel's tap i
+            conv1.weight.copy_(first.weight.reshape(first.out_features, 2 * k + 1, a).transpose(1, 2))
+            conv1.bias.copy_(first.bias)
+            conv2.weight.copy_(last.weight[:, :, None])
+            conv2.bias.copy_(last.bias)
+
+        class Graph(torch.nn.Module):
+            def __init__(self):
+                super().__init__()
+                self.conv1, self.conv2 = conv1, conv2
+
+            def forward(self, audio_features):
+                h = torch.nn.functional.gelu(self.conv1(audio_features.transpose(1, 2)))
+                return torch.sigmoid(self.conv2(h)[:, 0])
+
+        return Graph().eval()
 
 
 def detection_report(p: np.ndarray, y: np.ndarray) -> dict:
@@ -96,22 +149,14 @@ def detection_report(p: np.ndarray, y: np.ndarray) -> dict:
     return out
 
 
-def export_probe_graph(lin, horizon: int, audio_dim: int, path: Path) -> None:
-    """closure.onnx: audio_features (batch, H, A) -> closure (batch, H) = sigmoid(w . f + b)."""
+def export_probe_graph(probe: Probe, horizon: int, path: Path) -> None:
+    """closure.onnx: audio_features (batch, H, A) -> closure (batch, H)."""
     import torch
 
     from ..contract.graphs import OPSET
 
-    class Probe(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            self.lin = lin
-
-        def forward(self, audio_features):
-            return torch.sigmoid(self.lin(audio_features)[..., 0])
-
     with torch.no_grad():
-        torch.onnx.export(Probe().eval(), (torch.randn(2, horizon, audio_dim),), str(path), dynamo=False,
+        torch.onnx.export(probe.graph_module(), (torch.randn(2, horizon, probe.audio_dim),), str(path), dynamo=False,
                           opset_version=OPSET, input_names=["audio_features"], output_names=["closure"],
                           dynamic_axes={"audio_features": {0: "batch"}, "closure": {0: "batch"}})
 
@@ -164,13 +209,14 @@ def run(args) -> int:
     if not y.any():
         raise SystemExit(f"closure-probe: no /p b m/ frame among the {len(y)} rows drawn from {args.data}; "
                          "draw more --windows, or use a corpus with bilabials")
-    lin, train_loss = fit_probe(x, y, args.seed)
+    probe = Probe(x.shape[-1], args.context, args.hidden, args.seed)
+    train_loss = probe.fit(x, y)
     report = None
     if ds.ids("val"):  # the validation split, unaugmented, reports how well the probe detects
         xv, yv = draw_rows(runtime, ds, "val", args.val_windows, np.random.default_rng(args.seed + 1), 0.0, 0.0)
-        with torch.no_grad():
-            report = detection_report(torch.sigmoid(lin(torch.from_numpy(xv))[:, 0]).numpy(), yv)
-    info = {"data": args.data, "data_mix": args.data_mix, "windows": args.windows, "train_rows": int(len(y)),
+        report = detection_report(probe.predict(xv).reshape(-1), yv.reshape(-1))
+    info = {"data": args.data, "data_mix": args.data_mix, "windows": args.windows, "context": args.context,
+            "hidden": args.hidden, "train_rows": int(y.size),
             "train_sealed_rows": int(y.sum()), "train_log_loss": train_loss, "silence_pad": args.silence_pad,
             "augment": args.augment, "seed": args.seed, "val": report, "seconds": round(time.time() - t0, 1)}
     print("validation rows:", json.dumps(report, indent=1) if report else f"none ({args.data} has no val split)")
@@ -180,7 +226,7 @@ def run(args) -> int:
         shutil.rmtree(tmp)
     try:
         shutil.copytree(src, tmp)
-        export_probe_graph(lin, runtime.contract.horizon, x.shape[1], tmp / f"{GRAPH}.onnx")
+        export_probe_graph(probe, runtime.contract.horizon, tmp / f"{GRAPH}.onnx")
         write_pose(tmp / POSE_FILE, sealed_lips_pose(load_template(src / runtime.manifest["template"]["file"])))
         notices = [Path(part) / "NOTICE" for part in [args.data] + [s.rpartition("=")[0] for s in (args.data_mix or "").split(",") if s]]
         with open(tmp / "NOTICE", "a") as f:  # the probe learned from these corpora: their credits travel with it
