@@ -143,9 +143,11 @@ def test_a_schema_2_manifest_runs_unguided(guided, tmp_path):
     assert rt.contract.closure is None and rt.closure_pose is None
 
 
-def test_guidance_for_a_model_without_a_detector_is_a_message(tmp_path, capsys):
+def test_guidance_for_a_model_without_a_detector_is_a_message(guided, template, tmp_path):
     from facepolicy.cli import main
 
+    model, _ = guided
+    plain = export_model(model, template, tmp_path / "plain", trained=False)
     with pytest.raises(SystemExit, match="no closure detector; re-export it with --closure-guidance"):
-        main(["realvoice", "--model", "models/default", "--closure-guidance", "0.3", "0.7", "--limit", "1",
-              "--no-baselines", "--conditions", "silence"])
+        main(["realvoice", "--model", str(plain), "--template", str(template.path), "--closure-guidance", "0.3", "0.7",
+              "--limit", "1", "--no-baselines", "--conditions", "silence"])

@@ -1,6 +1,7 @@
-"""`facepolicy closure-probe`: an exported model (the shipped one, schema 1) gains closure guidance
-without its checkpoint: the written folder reads as schema 3 with its three graphs untouched, the
-golden run replays guided, the source folder is left as it was, and misuse is a one-line error."""
+"""`facepolicy closure-probe`: an exported model without guidance gains it without its checkpoint:
+the written folder reads as schema 3 with its three graphs untouched (a schema-1 manifest is
+upgraded), the golden run replays guided, the source folder is left as it was, and misuse is a
+one-line error."""
 import json
 import shutil
 from pathlib import Path
@@ -17,33 +18,74 @@ from facepolicy.contract.stream import run_stream  # noqa: E402
 from test_realvoice_continuous import MODEL, write_corpus  # noqa: E402
 
 
+SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
+             n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
+
+
+def unguided_model(folder: Path) -> Path:
+    """A small untrained export without guidance, on the shipped head."""
+    import torch
+
+    from facepolicy.contract.export import export_model
+    from facepolicy.model.config import ModelConfig
+    from facepolicy.model.face_policy import FacePolicy
+    from facepolicy.template import load_template
+
+    template = load_template(MODEL)
+    torch.manual_seed(0)
+    model = FacePolicy(ModelConfig(vertex_count=len(template.neutral), **SMALL), template.neutral).eval()
+    with torch.no_grad():
+        model.denoiser.out_proj.weight.normal_(0, 0.05)
+    return export_model(model, template, folder, trained=False)
+
+
 @pytest.fixture(scope="module")
 def probed(tmp_path_factory):
-    if not (MODEL / "manifest.json").is_file():
-        pytest.skip("models/default is missing")
+    if not (MODEL / "template.glb").is_file():
+        pytest.skip("models/default has no template")
     root = tmp_path_factory.mktemp("probe")
     corpus = write_corpus(root / "corpus-mini")
-    before = {p.name: p.read_bytes() for p in MODEL.rglob("*") if p.is_file()}
-    assert main(["closure-probe", str(MODEL), "--data", str(corpus), "--out", str(root / "guided"), "--windows", "48",
+    source = unguided_model(root / "plain")
+    before = {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()}
+    assert main(["closure-probe", str(source), "--data", str(corpus), "--out", str(root / "guided"), "--windows", "48",
                  "--closure-guidance", "0.3", "0.7"]) == 0
-    return root / "guided", corpus, before
+    return root / "guided", corpus, before, source
 
 
-def test_the_shipped_model_gains_guidance_and_keeps_its_graphs(probed):
-    out, _, before = probed
-    src, m = read_manifest(MODEL), read_manifest(out)
-    assert src["schema_version"] == 1 and m["schema_version"] == 3
-    assert m["scheduler"]["ddim_steps"] == src["scheduler"]["default_steps"]
+def test_the_model_gains_guidance_and_keeps_its_graphs(probed):
+    out, _, before, source = probed
+    src, m = read_manifest(source), read_manifest(out)
+    assert "closure" not in src and m["schema_version"] == 3
     assert m["closure"]["from"] == 0.3 and m["closure"]["to"] == 0.7 and "probe" in m["closure"]["method"]
     for g in ("audio_encoder", "perception", "denoiser"):
         assert m["files"][m["graphs"][g]["file"]] == src["files"][src["graphs"][g]["file"]]
     assert {"closure.onnx", "closure.bin"} <= set(m["files"])
     # The source folder is not touched.
-    assert {p.name: p.read_bytes() for p in MODEL.rglob("*") if p.is_file()} == before
+    assert {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()} == before
+
+
+def test_a_schema_1_manifest_is_upgraded():
+    from facepolicy.contract.closure import ClosureRange
+    from facepolicy.contract.manifest import Contract
+    from facepolicy.training.closure_probe import upgrade_manifest
+
+    m = read_manifest(MODEL, verify=False)
+    if m["schema_version"] != 1:  # the shipped model may be newer; make it schema 1 again as the first releases were
+        m = json.loads(json.dumps(m))
+        m["schema_version"] = 1
+        m["scheduler"]["default_steps"] = m["scheduler"].pop("ddim_steps")
+        m["windows"].pop("lookahead_samples")
+        m.pop("closure", None)
+        m["graphs"].pop("closure", None)
+    c = Contract.from_manifest(m)
+    up = upgrade_manifest(m, c, ClosureRange(0.3, 0.7), {})
+    assert up["schema_version"] == 3 and up["scheduler"]["ddim_steps"] == m["scheduler"]["default_steps"]
+    assert "default_steps" not in up["scheduler"] and up["windows"]["lookahead_samples"] == c.lookahead_samples
+    assert Contract.from_manifest(up).closure == ClosureRange(0.3, 0.7)
 
 
 def test_the_rewritten_golden_run_replays_guided(probed):
-    out, _, _ = probed
+    out = probed[0]
     index = json.loads((out / "golden" / "index.json").read_text())
 
     def tensor(name):
@@ -65,13 +107,13 @@ def test_the_rewritten_golden_run_replays_guided(probed):
 
 
 def test_misuse_is_a_message(probed, tmp_path):
-    out, corpus, _ = probed
+    out, corpus, _, source = probed
     with pytest.raises(SystemExit, match="already has closure guidance"):
         main(["closure-probe", str(out), "--data", str(corpus), "--out", str(tmp_path / "x"), "--closure-guidance", "0.3", "0.7"])
     with pytest.raises(SystemExit, match="is the model folder itself"):
         main(["closure-probe", str(out), "--data", str(corpus), "--out", str(out), "--closure-guidance", "0.3", "0.7"])
     with pytest.raises(SystemExit, match="from < to|from 0.7, to 0.3"):
-        main(["closure-probe", str(MODEL), "--data", str(corpus), "--out", str(tmp_path / "y"), "--closure-guidance", "0.7", "0.3"])
+        main(["closure-probe", str(source), "--data", str(corpus), "--out", str(tmp_path / "y"), "--closure-guidance", "0.7", "0.3"])
     assert not (tmp_path / "y").exists()
 
 
