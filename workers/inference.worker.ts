@@ -78,10 +78,15 @@ async function handle(msg: ToWorker): Promise<void> {
         streams.delete(msg.stream);
         break;
       case 'config':
-        if (!manifest?.scheduler.timesteps[String(msg.ddimSteps)]) {
+        if (msg.ddimSteps !== undefined && !manifest?.scheduler.timesteps[String(msg.ddimSteps)]) {
           throw new FacePolicyError('inference-failed', `this model supports DDIM step counts ${Object.keys(manifest?.scheduler.timesteps ?? {}).join(', ')}, not ${msg.ddimSteps}`);
         }
-        for (const s of streams.values()) if (msg.stream === undefined || s.id === msg.stream) s.loop.ddimSteps = msg.ddimSteps;
+        for (const s of streams.values()) {
+          if (msg.stream !== undefined && s.id !== msg.stream) continue;
+          if (msg.ddimSteps !== undefined) s.loop.ddimSteps = msg.ddimSteps;
+          // Kept false on a model without guidance, so the loop's flag says what its steps do.
+          if (msg.closureGuidance !== undefined) s.loop.closureGuidance = msg.closureGuidance && s.loop.hasClosureGuidance;
+        }
         break;
       case 'selftest':
         try {

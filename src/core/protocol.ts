@@ -38,8 +38,12 @@ export type ToWorker =
   /** No more audio: emit the remaining frames (silence after the end). */
   | { type: 'end'; stream: number }
   | { type: 'stop'; stream: number }
-  /** DDIM steps for one stream, or for every open stream when `stream` is left out. */
-  | { type: 'config'; ddimSteps: number; stream?: number }
+  /**
+   * Settings of one stream, or of every open stream when `stream` is left out; a field left out
+   * keeps its value. They apply from the stream's next step. `closureGuidance` (contract section
+   * 6a; a new stream starts with it on) does nothing on a model without guidance.
+   */
+  | { type: 'config'; stream?: number; ddimSteps?: number; closureGuidance?: boolean }
   /** Runs the model's golden streaming case on the current backend (a self-test of this browser). */
   | { type: 'selftest'; id: number; golden: GoldenStream }
   /** Destroys the WebGPU device, exactly what a lost GPU does to a running session (tests). */

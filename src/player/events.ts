@@ -33,6 +33,12 @@ export interface FaceOptions {
   maxAudioSeconds?: number;
   /** DDIM steps per policy step (default: the model's own default). */
   ddimSteps?: number;
+  /**
+   * Closure guidance (default true): a model that carries it pulls the lips shut where its
+   * detector hears /p b m/. False gives the model's plain frames (to compare the two); a model
+   * without guidance (`FacePlayer.hasClosureGuidance` false) ignores it.
+   */
+  closureGuidance?: boolean;
   backend?: BackendPreference;
   /** WASM threads (0 = choose; more than 1 needs a cross-origin isolated page). */
   threads?: number;

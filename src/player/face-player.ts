@@ -142,6 +142,30 @@ export class FacePlayer extends EventTarget {
     return this.options.ddimSteps ?? this.model?.manifest.scheduler.ddim_steps ?? 0;
   }
 
+  /**
+   * Closure guidance for what plays now and what plays next (option `closureGuidance`, default
+   * true); a change applies from the stream's next policy step. Kept as set on a model without
+   * guidance, where it does nothing (see `hasClosureGuidance`).
+   */
+  get closureGuidance(): boolean {
+    return this.options.closureGuidance ?? true;
+  }
+
+  set closureGuidance(on: boolean) {
+    this.options.closureGuidance = on;
+    if (this.session) this.client?.setClosureGuidance(on, this.session.streamId);
+  }
+
+  /** The loaded model carries closure guidance (contract section 6a); false until a model is loaded. */
+  get hasClosureGuidance(): boolean {
+    return this.model?.manifest.closure !== undefined;
+  }
+
+  /** Starts a session (its worker stream) with this face's stream settings from its first step. */
+  private startStream<T>(start: () => T): T {
+    return this.client!.withStreamSettings({ closureGuidance: this.closureGuidance }, start);
+  }
+
   /** Names of the weights in `FrameDetail.arkitWeights`. */
   get arkitNames(): readonly string[] {
     return this.arkit?.names ?? [];
@@ -332,7 +356,7 @@ export class FacePlayer extends EventTarget {
     this.stop();
     const m = this.model!.manifest;
     try {
-      const s: FileSession = new FileSession(audio, this.client!, m, this.rest!, {
+      const s: FileSession = this.startStream(() => new FileSession(audio, this.client!, m, this.rest!, {
         ddimSteps: this.ddimSteps,
         onStatus: (st) => {
           this.stalls = st.stalls;
@@ -345,7 +369,7 @@ export class FacePlayer extends EventTarget {
           if (this.sessionDone) this.endSession('ended');
           else { this.finishing = true; this.emitFrames(Infinity); }
         },
-      });
+      }));
       this.beginRecording(audio, source); // frames arrive from the worker later, never before this
       this.setSession(s);
     } catch (e) {
@@ -358,9 +382,9 @@ export class FacePlayer extends EventTarget {
     await this.loaded();
     try {
       await this.startCapture(async (keeper) => {
-        const s: MicSession = await MicSession.start(this.client!, this.model!.manifest, this.rest!, this.ddimSteps, (st) => {
+        const s: MicSession = await this.startStream(() => MicSession.start(this.client!, this.model!.manifest, this.rest!, this.ddimSteps, (st) => {
           if (this.session === s) this.fire('status', { source: 'mic', device: s.deviceLabel, ...st });
-        }, keeper.add);
+        }, keeper.add));
         return s;
       }, () => 'microphone');
     } catch (e) {
@@ -385,12 +409,12 @@ export class FacePlayer extends EventTarget {
     await this.loaded();
     try {
       await this.startCapture(async (keeper) => {
-        const s: AttachSession = await AttachSession.start(checked, this.client!, this.model!.manifest, this.rest!, this.ddimSteps, {
+        const s: AttachSession = await this.startStream(() => AttachSession.start(checked, this.client!, this.model!.manifest, this.rest!, this.ddimSteps, {
           monitor: opts.monitor,
           onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'attach', device: s.sourceLabel, ...st }); },
           onAudio: keeper.add,
           onEnded: () => { if (this.session === s) this.endSession('ended'); },
-        });
+        }));
         return s;
       }, (s) => s.sourceLabel || 'attached audio');
     } catch (e) {
@@ -443,7 +467,7 @@ export class FacePlayer extends EventTarget {
     const m = this.model!.manifest;
     const seconds = this.options.recordSeconds ?? MIC_RECORD_SECONDS;
     const keeper = new AudioKeeper(seconds * m.sample_rate);
-    const s: PushSession = new PushSession(this.client!, m, this.rest!, this.ddimSteps, {
+    const s: PushSession = this.startStream(() => new PushSession(this.client!, m, this.rest!, this.ddimSteps, {
       latency: this.pushDelay!,
       onStatus: (st) => { if (this.session === s) this.fire('live', { source: 'push', ...st }); },
       onAudio: keeper.add,
@@ -452,7 +476,7 @@ export class FacePlayer extends EventTarget {
         this.easeToRest();
         this.endSession('ended');
       },
-    });
+    }));
     this.beginLiveRecording('pushed audio', seconds, keeper);
     this.setSession(s);
     return s;
@@ -481,7 +505,7 @@ export class FacePlayer extends EventTarget {
     if (!s) return;
     this.easeToRest();
     if (s instanceof CaptureSession) {
-      s.restart();
+      this.startStream(() => s.restart());
       // A new utterance: its frames count from 1 again, in a new recording.
       const rec = this.recording;
       this.beginLiveRecording(rec?.source ?? 'live audio', this.options.recordSeconds ?? MIC_RECORD_SECONDS, this.liveAudio);

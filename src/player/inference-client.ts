@@ -36,6 +36,12 @@ const RESTART_WINDOW_MS = 60_000;
 
 type InitMessage = Extract<ToWorker, { type: 'init' }>;
 
+/** What a face's streams start with besides their DDIM steps (absent: the worker's default). */
+export interface StreamSettings {
+  /** Closure guidance (contract section 6a); the worker's default is on for a model that has it. */
+  closureGuidance?: boolean;
+}
+
 /**
  * The page's handle on the inference worker: one model, any number of streams (their steps take
  * turns in the worker). The face player builds on it; it knows nothing about audio devices or
@@ -65,6 +71,8 @@ export class InferenceClient {
   /** Set once the worker could not be restarted: every later request fails with this. */
   private broken?: FacePolicyError;
   private readonly hangMs: number;
+  /** Settings of the streams started inside `withStreamSettings`. */
+  private startSettings?: StreamSettings;
 
   private constructor(private readonly init: InitMessage, opts: InferenceOptions) {
     this.hangMs = opts.hangMs ?? HANG_MS;
@@ -221,7 +229,26 @@ export class InferenceClient {
     }
     this.open.add(stream);
     this.send({ type: 'start', stream, ddimSteps, seed });
+    // Sent right behind `start`, before any audio of the stream, so even its first step has them.
+    const settings = this.startSettings;
+    if (settings?.closureGuidance !== undefined) this.send({ type: 'config', stream, closureGuidance: settings.closureGuidance });
     return stream;
+  }
+
+  /**
+   * Runs `fn`, and every stream it starts synchronously begins with `settings`. Sessions start
+   * their own streams and a file session sends audio in the same call, so settings sent after
+   * `fn` returned could arrive after the stream's first step; several faces share this client,
+   * so the settings belong to the call, not to the client.
+   */
+  withStreamSettings<T>(settings: StreamSettings, fn: () => T): T {
+    const outer = this.startSettings;
+    this.startSettings = settings;
+    try {
+      return fn();
+    } finally {
+      this.startSettings = outer;
+    }
   }
 
   /** Audio at the model's sample rate. A whole-buffer array is transferred (do not reuse it). */
@@ -242,6 +269,11 @@ export class InferenceClient {
   /** DDIM steps of one stream, or of every open stream. */
   setDdimSteps(steps: number, stream?: number): void {
     this.send({ type: 'config', ddimSteps: steps, stream });
+  }
+
+  /** Closure guidance on or off for one stream, or for every open stream (from its next step). */
+  setClosureGuidance(on: boolean, stream?: number): void {
+    this.send({ type: 'config', closureGuidance: on, stream });
   }
 
   /** Runs the model's golden streaming case on the backend in use and reports the largest error. */
