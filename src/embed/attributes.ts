@@ -7,7 +7,7 @@
 import type { BackendPreference } from '../core/protocol';
 
 /** What an attribute holds, and so the property's type. */
-type Kind = 'string' | 'boolean' | 'number' | 'backend' | 'textures';
+type Kind = 'string' | 'boolean' | 'number' | 'backend' | 'textures' | 'on-off';
 
 /** Attribute name → [property name, kind]. `steps` is the old name of `ddim-steps` (kept as an alias). */
 export const ELEMENT_ATTRIBUTES = {
@@ -23,6 +23,7 @@ export const ELEMENT_ATTRIBUTES = {
   background: ['background', 'string'],
   textures: ['textures', 'textures'],
   arkit: ['arkit', 'boolean'],
+  'closure-guidance': ['closureGuidance', 'on-off'],
   'camera-yaw': ['cameraYaw', 'number'],
   'camera-pitch': ['cameraPitch', 'number'],
   'camera-fov': ['cameraFov', 'number'],
@@ -57,6 +58,12 @@ export interface FacePolicyProperties {
   /** `all` (also when absent or invalid) or `plain`; read when the element connects. */
   textures: 'all' | 'plain';
   arkit: boolean;
+  /**
+   * Closure guidance of a model that has it (`closure-guidance`: "on", or absent; "off" switches
+   * it off, any other value counts as on); applies at once to what plays. Setting writes "on" or
+   * "off"; null removes the attribute (on).
+   */
+  closureGuidance: boolean;
   cameraYaw: number | null;
   cameraPitch: number | null;
   cameraFov: number | null;
@@ -65,7 +72,7 @@ export interface FacePolicyProperties {
 
 /** The attributes as a framework writes them in markup (JSX, Vue templates): strings, numbers, booleans. */
 export type FacePolicyAttributes = {
-  [A in FacePolicyAttributeName]?: A extends 'autoplay' | 'allow-cross-origin' | 'arkit' ? boolean | '' : A extends 'backend' ? BackendPreference : A extends 'textures' ? 'all' | 'plain' : string | number;
+  [A in FacePolicyAttributeName]?: A extends 'autoplay' | 'allow-cross-origin' | 'arkit' ? boolean | '' : A extends 'backend' ? BackendPreference : A extends 'textures' ? 'all' | 'plain' : A extends 'closure-guidance' ? 'on' | 'off' : string | number;
 };
 
 /** The few DOM methods reflection needs. */
@@ -93,6 +100,7 @@ export function readAttribute(host: AttributeHost, attr: FacePolicyAttributeName
     }
     case 'backend': return raw !== null && BACKENDS.includes(raw) ? raw : 'auto';
     case 'textures': return raw === 'plain' ? 'plain' : 'all';
+    case 'on-off': return raw?.trim().toLowerCase() !== 'off';
   }
 }
 
@@ -101,6 +109,7 @@ export function writeAttribute(host: AttributeHost, attr: FacePolicyAttributeNam
   const kind: Kind = ELEMENT_ATTRIBUTES[attr][1];
   if (attr === 'ddim-steps' && (value === null || value === undefined)) host.removeAttribute('steps'); // back to the default
   if (value === null || value === undefined || (kind === 'boolean' && !value)) host.removeAttribute(attr);
+  else if (kind === 'on-off') host.setAttribute(attr, value ? 'on' : 'off');
   else host.setAttribute(attr, kind === 'boolean' ? '' : String(value));
 }
 

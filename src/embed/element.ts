@@ -32,14 +32,14 @@ const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
 /**
  * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
  * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin, read at each load), assets (base URL of the library's runtime files),
- * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, camera-yaw, camera-pitch,
+ * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, closure-guidance (on | off), camera-yaw, camera-pitch,
  * camera-distance, camera-fov; each is also a property in camelCase (`ddimSteps`, `cameraYaw`, …)
  * that reads and sets the attribute. Events (on the element): progress (with `fraction`, 0..1),
  * ready, backend, frame, step, status, live, error (`code`, `message`), end.
  */
 export interface FacePolicyElement extends FacePolicyProperties {}
 export class FacePolicyElement extends HTMLElement {
-  static observedAttributes = ['model', 'src', 'ddim-steps', 'steps', 'background', 'arkit', ...Object.keys(CAMERA_ATTRIBUTES)];
+  static observedAttributes = ['model', 'src', 'ddim-steps', 'steps', 'background', 'arkit', 'closure-guidance', ...Object.keys(CAMERA_ATTRIBUTES)];
 
   private readonly canvas: HTMLCanvasElement;
   private readonly status: HTMLElement;
@@ -102,6 +102,7 @@ export class FacePolicyElement extends HTMLElement {
       background: this.getAttribute('background') ?? undefined,
       textures: this.getAttribute('textures') === 'plain' ? 'plain' : 'all',
       arkit: this.hasAttribute('arkit'),
+      closureGuidance: this.closureGuidance,
       camera,
     };
   }
@@ -144,6 +145,7 @@ export class FacePolicyElement extends HTMLElement {
     }
     else if (name === 'background' && value) face.setBackground(value);
     else if (name === 'arkit') this.guard(() => face.setArkit(value !== null));
+    else if (name === 'closure-guidance') face.closureGuidance = this.closureGuidance;
     else if (name in CAMERA_ATTRIBUTES) face.setCamera({ [CAMERA_ATTRIBUTES[name]]: value === null ? undefined : Number(value) });
   }
 

@@ -22,7 +22,7 @@ describe('<face-policy> attributes as properties', () => {
     }
     expect(Object.keys(ELEMENT_ATTRIBUTES).sort()).toEqual([
       'allow-cross-origin', 'arkit', 'assets', 'autoplay', 'backend', 'background', 'camera-distance', 'camera-fov',
-      'camera-pitch', 'camera-yaw', 'ddim-steps', 'model', 'src', 'steps', 'textures', 'threads',
+      'camera-pitch', 'camera-yaw', 'closure-guidance', 'ddim-steps', 'model', 'src', 'steps', 'textures', 'threads',
     ]);
   });
 
@@ -82,6 +82,25 @@ describe('<face-policy> attributes as properties', () => {
     expect([el.backend, el.textures]).toEqual(['auto', 'all']);
   });
 
+  it('closureGuidance is closure-guidance: on when absent, off only for "off"', () => {
+    const el = new FakeElement();
+    expect(el.closureGuidance).toBe(true); // absent: the model's guidance applies
+    el.closureGuidance = false;
+    expect(el.getAttribute('closure-guidance')).toBe('off');
+    expect(el.closureGuidance).toBe(false);
+    el.closureGuidance = true;
+    expect(el.getAttribute('closure-guidance')).toBe('on');
+    expect(el.closureGuidance).toBe(true);
+    for (const [raw, on] of [['off', false], [' OFF ', false], ['Off', false], ['on', true], ['', true], ['false', true], ['0', true]] as const) {
+      el.setAttribute('closure-guidance', raw);
+      expect(el.closureGuidance, `closure-guidance="${raw}"`).toBe(on);
+    }
+    el.closureGuidance = false;
+    el.closureGuidance = null as unknown as boolean; // as a framework clears a binding
+    expect(el.hasAttribute('closure-guidance')).toBe(false);
+    expect(el.closureGuidance).toBe(true);
+  });
+
   it('ddimSteps is ddim-steps, with steps as its old name', () => {
     const el = new FakeElement();
     expect(el.ddimSteps).toBeNull();
@@ -134,9 +153,11 @@ describe('properties set before the element was defined', () => {
     const el = new Plain();
     Object.defineProperty(el, 'ddimSteps', { value: 4, writable: true, configurable: true, enumerable: true }); // as on an undefined element
     Object.defineProperty(el, 'arkit', { value: true, writable: true, configurable: true, enumerable: true });
+    Object.defineProperty(el, 'closureGuidance', { value: false, writable: true, configurable: true, enumerable: true });
     expect(el.hasAttribute('ddim-steps')).toBe(false);
     upgradeProperties(el);
-    expect([el.getAttribute('ddim-steps'), el.getAttribute('arkit')]).toEqual(['4', '']);
+    expect([el.getAttribute('ddim-steps'), el.getAttribute('arkit'), el.getAttribute('closure-guidance')]).toEqual(['4', '', 'off']);
+    expect(el.closureGuidance).toBe(false);
     expect(Object.prototype.hasOwnProperty.call(el, 'ddimSteps')).toBe(false);
     expect(el.ddimSteps).toBe(4);
   });

@@ -17,6 +17,9 @@ export function properties(): void {
   el.backend = 'webgpu';
   el.textures = 'plain';
   el.cameraYaw = 10;
+  el.closureGuidance = false;
+  const guided: boolean = el.closureGuidance;
+  void guided;
   const steps: number | null = el.ddimSteps;
   const yaw: number | null = el.cameraYaw;
   void [steps, yaw];
@@ -26,6 +29,8 @@ export function properties(): void {
   el.ddimSteps = '2';
   // @ts-expect-error a boolean property
   el.arkit = 'yes';
+  // @ts-expect-error a boolean property, though its attribute holds "on" or "off"
+  el.closureGuidance = 'off';
   const made: FacePolicyElement = document.createElement('face-policy');
   void made;
 }
@@ -65,12 +70,15 @@ export function describeCode(code: FacePolicyErrorCode): string {
 }
 
 /** Markup attributes as a framework writes them (JSX, Vue templates). */
-export const markup: FacePolicyAttributes = { model: '/models/default/', 'ddim-steps': 2, steps: '2', autoplay: true, arkit: '', backend: 'wasm', 'camera-yaw': 10 };
+export const markup: FacePolicyAttributes = { model: '/models/default/', 'ddim-steps': 2, steps: '2', autoplay: true, arkit: '', backend: 'wasm', 'camera-yaw': 10, 'closure-guidance': 'off' };
 // @ts-expect-error not a textures value
 export const badMarkup: FacePolicyAttributes = { textures: 'ktx2' };
+// @ts-expect-error closure-guidance is "on" or "off"
+export const badGuidance: FacePolicyAttributes = { 'closure-guidance': true };
 
 export const checks = [
   assert<Equal<FacePolicyElement['ddimSteps'], number | null>>(),
   assert<Equal<FacePolicyElement['backend'], 'auto' | 'wasm' | 'webgpu'>>(),
+  assert<Equal<FacePolicyElement['closureGuidance'], boolean>>(),
   assert<Equal<HTMLElementTagNameMap['face-policy'], FacePolicyElement>>(),
 ];
