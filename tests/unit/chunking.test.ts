@@ -1,13 +1,12 @@
-import { readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import { validateManifest } from '../../src/core/manifest';
 import { AudioStream, PolicyStream, type PolicyGraphs } from '../../src/core/policy';
 import { StreamWindows } from '../../src/core/windows';
-import { MODEL_DIR } from './golden';
+import { shippedManifest, withoutGuidance } from './golden';
 import { runPython } from './python';
 
-const manifest = validateManifest(JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')), 'manifest.json');
+// The shipped model's windows and scheduler, run unguided: the stand-in graphs have no closure detector.
+const manifest = validateManifest(withoutGuidance(shippedManifest()), 'manifest.json');
 const V3 = manifest.vertex_count * 3;
 const zeroGraphs: PolicyGraphs = {
   encodeAudio: async () => new Float32Array(manifest.windows.horizon * 8),
@@ -26,7 +25,7 @@ from facepolicy.contract.windows import audio_window_start, samples_needed, fram
 cfg = ModelConfig.from_dict(inp['config'])
 print(json.dumps({'start': [audio_window_start(cfg, c) for c in inp['cs']], 'needed': [samples_needed(cfg, c) for c in inp['cs']],
                   'frames': [frames_for_samples(cfg, n) for n in inp['ns']]}))`,
-      { config: (JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as { config: unknown }).config, cs, ns: [0, 1, 533, 534, 16000, 160000, 9_600_000] });
+      { config: (shippedManifest() as unknown as { config: unknown }).config, cs, ns: [0, 1, 533, 534, 16000, 160000, 9_600_000] });
     const w = new StreamWindows(manifest);
     expect(cs.map((c) => w.audioWindowStart(c))).toEqual(ref.start);
     expect(cs.map((c) => w.samplesNeeded(c))).toEqual(ref.needed);

@@ -1,5 +1,6 @@
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
+import type { Manifest } from '../../src/core/manifest';
 
 // The default model, or the one in $FACEPOLICY_MODELS_DIR/default (as the dev server serves it).
 export const MODEL_DIR = resolve(import.meta.dirname, '../..', process.env.FACEPOLICY_MODELS_DIR ?? 'models', 'default');
@@ -33,6 +34,53 @@ export function folderFetch(dir: string, opts: { prefix?: string; override?: Rec
       return new Response('not found', { status: 404, statusText: 'Not Found' });
     }
   }) as typeof fetch;
+}
+
+/** A manifest as read from disk, before validation: schema 1 names the DDIM step count `default_steps`. */
+export type RawManifest = Manifest & { scheduler: { default_steps?: number } };
+
+/** The shipped model's manifest.json, parsed afresh each call (tests edit their copy). */
+export function shippedManifest(modelDir = MODEL_DIR): RawManifest {
+  return JSON.parse(readFileSync(resolve(modelDir, 'manifest.json'), 'utf8')) as RawManifest;
+}
+
+/**
+ * A copy of `m` without closure guidance (contract section 6a): no `graphs.closure`, no `closure`
+ * block, no hashes for their files. An unguided model of the same schema version; `m` itself is
+ * left alone. Tests of the plain loop use it so that they hold whether or not the shipped model
+ * is guided.
+ */
+export function withoutGuidance<M extends Manifest>(m: M): M {
+  const out = structuredClone(m);
+  const files = [out.graphs.closure?.file, out.closure?.pose.file];
+  delete out.graphs.closure;
+  delete out.closure;
+  for (const f of files) if (f !== undefined) delete out.files[f];
+  return out;
+}
+
+/**
+ * A copy of `m` (any schema version) converted to `version`, without closure guidance: schema 1
+ * names the step count `scheduler.default_steps` and has no `windows.lookahead_samples`; schemas 2
+ * and 3 name it `ddim_steps` and carry the look-ahead (contract section 2). Tests of the older
+ * readers build their manifests with this, so that they read a real manifest of that version
+ * whichever one the shipped model has.
+ */
+export function asSchema(m: Manifest, version: 1 | 2 | 3): RawManifest {
+  const out = withoutGuidance(m) as RawManifest;
+  const steps = out.scheduler.ddim_steps ?? out.scheduler.default_steps;
+  delete (out.scheduler as Partial<RawManifest['scheduler']>).ddim_steps;
+  delete out.scheduler.default_steps;
+  delete (out.windows as Partial<Manifest['windows']>).lookahead_samples;
+  out.schema_version = version;
+  if (version === 1) {
+    out.scheduler.default_steps = steps;
+  } else {
+    out.scheduler.ddim_steps = steps!;
+    const w = out.windows;
+    w.lookahead_samples = w.audio_window - w.audio_left - Math.floor((w.n_obs * out.sample_rate) / out.fps);
+  }
+  return out;
 }
 
 export function readBuffer(path: string): ArrayBuffer {

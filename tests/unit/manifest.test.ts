@@ -1,12 +1,8 @@
-import { readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import { FacePolicyError } from '../../src/core/errors';
 import { loadModel, sha256Hex } from '../../src/player/model-loader';
-import { modelFiles, supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
-import { folderFetch, MODEL_DIR } from './golden';
-
-const raw = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as Manifest;
+import { modelFiles, modelGraphNames, supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
+import { asSchema, folderFetch, MODEL_DIR, shippedManifest as raw, withoutGuidance } from './golden';
 
 function problem(mutate: (m: Manifest) => void): FacePolicyError {
   const m = raw();
@@ -33,24 +29,19 @@ describe('manifest validation', () => {
   });
 
   it('reads version 1 with version 2\'s names: ddim_steps from default_steps, the look-ahead computed', () => {
-    const v1 = raw() as Manifest & { scheduler: { default_steps?: number } };
-    expect(v1.schema_version).toBe(1);
-    const m = validateManifest(v1, 'manifest.json');
+    const v1 = asSchema(raw(), 1);
+    expect([v1.schema_version, 'ddim_steps' in v1.scheduler, 'lookahead_samples' in v1.windows]).toEqual([1, false, false]);
+    const m = validateManifest(structuredClone(v1), 'manifest.json');
     expect(m.scheduler.ddim_steps).toBe(v1.scheduler.default_steps);
+    expect(m.scheduler.ddim_steps).toBeGreaterThan(0);
     expect(m.windows.lookahead_samples).toBe(6668); // contract v2's value for these windows
   });
 
   it('reads version 2 and checks its look-ahead against the windows', () => {
-    const v2 = () => {
-      const m = raw() as Manifest & { scheduler: { default_steps?: number } };
-      m.schema_version = 2;
-      m.scheduler.ddim_steps = m.scheduler.default_steps!;
-      delete m.scheduler.default_steps;
-      m.windows.lookahead_samples = 6668;
-      return m;
-    };
+    const v2 = () => asSchema(raw(), 2);
+    expect(v2().schema_version).toBe(2);
     const m = validateManifest(v2(), 'manifest.json');
-    expect([m.scheduler.ddim_steps, m.windows.lookahead_samples]).toEqual([1, 6668]);
+    expect([m.scheduler.ddim_steps, m.windows.lookahead_samples]).toEqual([validateManifest(raw(), 'manifest.json').scheduler.ddim_steps, 6668]);
     const e = problem((x) => Object.assign(x, v2(), { windows: { ...v2().windows, lookahead_samples: 6000 } }));
     expect(e.message).toMatch(/windows.lookahead_samples is 6000, but audio_window - audio_left - floor\(n_obs \* sample_rate \/ fps\) = 6668/);
     const noSteps = problem((x) => { Object.assign(x, v2()); delete (x.scheduler as Partial<Manifest['scheduler']>).ddim_steps; });
@@ -87,11 +78,7 @@ describe('manifest validation', () => {
  * graph and a pose file, whose hashes are `hashes` (placeholders unless a test serves the files).
  */
 function guided(hashes: { onnx: string; bin: string } = { onnx: 'a'.repeat(64), bin: 'b'.repeat(64) }): Manifest {
-  const m = raw() as Manifest & { scheduler: { default_steps?: number } };
-  m.schema_version = 3;
-  m.scheduler.ddim_steps = m.scheduler.default_steps!;
-  delete m.scheduler.default_steps;
-  m.windows.lookahead_samples = 6668;
+  const m = asSchema(raw(), 3);
   const H = m.windows.horizon, A = m.graphs.audio_encoder.outputs[0].shape[2];
   m.graphs.closure = {
     file: 'closure.onnx',
@@ -117,7 +104,7 @@ describe('closure guidance in the manifest (schema 3)', () => {
     expect(files.find((f) => f.file === 'closure.onnx')).toMatchObject({ key: 'closure', graph: true, sha256: 'a'.repeat(64) });
     expect(files.find((f) => f.file === 'closure.bin')).toMatchObject({ key: 'closure_pose', graph: false, sha256: 'b'.repeat(64) });
     // A model without guidance needs only its graphs and template.
-    expect(modelFiles(validateManifest(raw(), 'manifest.json')).map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', m.template.file]);
+    expect(modelFiles(validateManifest(withoutGuidance(raw()), 'manifest.json')).map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', m.template.file]);
   });
 
   it('runs a schema-2 manifest unguided, whatever closure fields it carries (as the Python reader does)', () => {
@@ -164,8 +151,13 @@ describe('model loading', () => {
     expect(await sha256Hex(model.graphs.denoiser)).toBe(model.manifest.files[model.manifest.graphs.denoiser.file]);
     expect(model.template.byteLength).toBeGreaterThan(0);
     expect(progress.length).toBeGreaterThan(3);
+    // Every file the model needs, a guided model's closure.onnx and closure.bin too, is loaded and counted.
+    const m = model.manifest;
+    expect(Object.keys(model.graphs).sort()).toEqual(modelGraphNames(m).sort());
+    expect(model.closurePose !== undefined).toBe(m.closure !== undefined);
+    if (m.graphs.closure) expect(await sha256Hex(model.graphs.closure!)).toBe(m.files[m.graphs.closure.file]);
     expect(progress[progress.length - 1]).toBe(
-      ['audio_encoder', 'perception', 'denoiser'].reduce((s, g) => s + (model.graphs as Record<string, ArrayBuffer>)[g].byteLength, model.template.byteLength));
+      modelGraphNames(m).reduce((s, g) => s + model.graphs[g]!.byteLength, model.template.byteLength + (model.closurePose?.byteLength ?? 0)));
   });
 
   it('refuses a file whose bytes do not match the manifest', async () => {

@@ -1,10 +1,9 @@
-import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
-import type { Manifest } from '../../src/core/manifest';
+import { modelFiles, validateManifest } from '../../src/core/manifest';
 import { cacheKey, cacheWritesSettled, ModelCache, parseCacheKey, staleKeys } from '../../src/player/model-cache';
 import { loadModel, sha256Hex, type CacheStatus } from '../../src/player/model-loader';
-import { MODEL_DIR, readBuffer } from './golden';
+import { MODEL_DIR, readBuffer, shippedManifest as raw } from './golden';
 
 // The decisions of the model cache (what is used, refused, fetched again, evicted), through
 // loadModel over the real default model. Node has no Cache Storage: MemoryCaches below is the
@@ -41,7 +40,6 @@ class MemoryCaches {
   }
 }
 
-const raw = () => JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')) as Manifest;
 
 /** fetch() over the model folder on disk, recording what was asked for; `export2` is a newer export of perception.onnx. */
 function diskFetch(seen: string[], export2?: Uint8Array<ArrayBuffer>): typeof fetch {
@@ -64,7 +62,8 @@ async function load(caches: MemoryCaches, seen: string[], export2?: Uint8Array<A
   return model;
 }
 
-const MODEL_FILES = ['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', 'template.glb'];
+/** The files the shipped model needs besides its manifest (a guided model's closure.onnx and closure.bin too). */
+const MODEL_FILES = modelFiles(validateManifest(raw(), 'manifest.json')).map((f) => f.file);
 
 describe('model cache', () => {
   it('serves a repeat visit from the cache, fetching only the manifest', async () => {
@@ -73,7 +72,7 @@ describe('model cache', () => {
     const a = await load(caches, first);
     expect(first.sort()).toEqual(['manifest.json', ...MODEL_FILES].sort());
     expect(a.cache).toMatchObject({ available: true, fromCache: [], rejected: [] });
-    expect(caches.cache.entries.size).toBe(4);
+    expect(caches.cache.entries.size).toBe(MODEL_FILES.length);
 
     const second: string[] = [];
     const b = await load(caches, second);
@@ -115,7 +114,7 @@ describe('model cache', () => {
     expect(m.cache!.fromNetwork).toEqual(['perception.onnx']);
     const perception = [...caches.cache.entries.keys()].filter((k) => k.includes('perception.onnx'));
     expect(perception).toEqual([cacheKey(`${BASE}perception.onnx`, await sha256Hex(next.slice().buffer))]);
-    expect(caches.cache.entries.size).toBe(4);
+    expect(caches.cache.entries.size).toBe(MODEL_FILES.length);
   });
 
   it('falls back to the network and says why when Cache Storage cannot be opened', async () => {
@@ -124,7 +123,7 @@ describe('model cache', () => {
     const seen: string[] = [];
     const progress: CacheStatus[] = [];
     const m = await loadModel(BASE, (p) => progress.push(p.cache!), diskFetch(seen), { cache: await ModelCache.open(caches as unknown as CacheStorage) });
-    expect(seen).toHaveLength(5);
+    expect(seen.sort()).toEqual(['manifest.json', ...MODEL_FILES].sort());
     expect(m.cache).toMatchObject({ available: false, reason: expect.stringMatching(/Cache Storage could not be opened \(SecurityError: The operation is insecure\.\)/) });
     expect(progress.at(-1)).toEqual({ available: false, reason: m.cache!.reason, rejected: [] });
   });
@@ -139,9 +138,9 @@ describe('model cache', () => {
     const caches = new MemoryCaches();
     caches.cache.failPuts = new DOMException('Quota exceeded.', 'QuotaExceededError');
     const m = await loadModel(BASE, undefined, diskFetch([]), { cache: await ModelCache.open(caches as unknown as CacheStorage) });
-    expect(m.cache!.fromNetwork).toHaveLength(4);
+    expect(m.cache!.fromNetwork.sort()).toEqual([...MODEL_FILES].sort());
     const failures = await cacheWritesSettled();
-    expect(failures).toHaveLength(4);
+    expect(failures).toHaveLength(MODEL_FILES.length);
     expect(failures[0]).toMatch(/QuotaExceededError/);
   });
 });

@@ -1,17 +1,17 @@
-import { readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
 import { describe, expect, it } from 'vitest';
 import { accumulate, accumulateInto, maxScaledNorm } from '../../src/core/actions';
 import { ddimStep } from '../../src/core/ddim';
 import { validateManifest, type Manifest } from '../../src/core/manifest';
 import { gaussianNoise, PolicyStream, type PolicyGraphs, type StepRecord } from '../../src/core/policy';
-import { maxAbs, MODEL_DIR } from './golden';
+import { maxAbs, shippedManifest, withoutGuidance } from './golden';
 
 // The policy step reuses its buffers (sample, history, noise) from step to step; these tests hold
 // it to the plain computation: same frames, a history that is the newest N_obs states, frames
 // that belong to the caller. The golden test holds it to the Python reference.
 
-const base = validateManifest(JSON.parse(readFileSync(resolve(MODEL_DIR, 'manifest.json'), 'utf8')), 'manifest.json');
+// The shipped model without guidance: these stand-in graphs have no detector, and the guided
+// tests below add their own (a detector of these graphs' feature width, a pose).
+const base = validateManifest(withoutGuidance(shippedManifest()), 'manifest.json');
 const V3 = base.vertex_count * 3;
 
 /** The manifest with other window sizes (as a short-look-ahead model has: N_act < N_obs). */
