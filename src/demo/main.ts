@@ -31,6 +31,7 @@ const plot = new LivePlot(ui.plot, 240, ' mm');
 // The app build bundles onnxruntime-web with its worker; the KTX2 transcoder is served at /vendor/basis/.
 const player = new FacePlayer(ui.canvas, {
   backend, threads: Number(params.get('threads') ?? 0) || 0, workerHangMs: Number(params.get('workerHangMs') ?? 0) || undefined, assetsBase: `${import.meta.env.BASE_URL}vendor/`, bundledOrt: true,
+  closureGuidance: params.get('closure-guidance') !== 'off', // ?closure-guidance=off: the model's plain frames, to compare
 });
 let meter: MouthMeter | undefined;
 /** Counts this page's play requests: only the latest one updates the page. */
