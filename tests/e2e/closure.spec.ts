@@ -30,7 +30,7 @@ test.afterAll(() => {
   if (blank) rmSync(blank, { recursive: true, force: true });
 });
 
-test('closure guidance: on by default, off by option, by setter and by attribute; off gives the plain frames', async ({ page }) => {
+test('closure guidance: on by default, off by attribute and by setter, switched live; off gives the plain frames', async ({ page }) => {
   test.setTimeout(240_000);
   const manifest = manifestJson();
   test.skip(!manifest.closure, 'models/default has no closure guidance');
@@ -89,12 +89,47 @@ test('closure guidance: on by default, off by option, by setter and by attribute
     const bySetter = await play(face);
     face.closureGuidance = true;
     const again = await play(face);
+
+    /**
+     * Pushes the speech in two chunks; `between` runs after the first chunk's first three steps
+     * have arrived (the worker cannot step past the audio it has, so the rest of the sentence is
+     * still to come). Returns the frames and the last frame index received before `between`.
+     */
+    const push = async (between: () => void) => {
+      const frames = new Map<number, Float32Array>();
+      const errors: string[] = [];
+      let steps = 0, last = 0;
+      let wake = () => {};
+      const onFrame = (e: any) => frames.set(e.detail.index, e.detail.vertices.slice());
+      const onStep = (e: any) => { steps++; last = Math.max(last, e.detail.first + e.detail.frames - 1); wake(); };
+      const onError = (e: any) => errors.push(`${e.detail.code}: ${e.detail.message}`);
+      face.addEventListener('frame', onFrame);
+      face.addEventListener('step', onStep);
+      face.addEventListener('error', onError);
+      const all = Float32Array.from(samples), cut = Math.round(all.length * 0.4);
+      const ended = new Promise<any>((ok) => face.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
+      face.push(all.slice(0, cut), rate);
+      await new Promise<void>((ok) => { wake = () => { if (steps >= 3) ok(); }; wake(); });
+      const before = last;
+      between();
+      face.push(all.slice(cut), rate);
+      face.end();
+      const end = await ended;
+      for (const [type, fn] of [['frame', onFrame], ['step', onStep], ['error', onError]] as const) face.removeEventListener(type, fn);
+      return { frames, before, end: end.reason as string, errors };
+    };
+    face.closureGuidance = false;
+    const pushedOff = await push(() => {});
+    const pushedLive = await push(() => { face.closureGuidance = true; }); // switched on mid-utterance
+    const live = distance(pushedOff.frames, pushedLive.frames, lip);
+
     const indices = (r: { frames: Map<number, Float32Array> }) => [...r.frames.keys()].sort((x, y) => x - y);
     const summary = {
       defaults,
       afterSetter,
-      ends: [guided, byAttribute, bySetter, again].map((r) => r.end),
-      errors: [guided, byAttribute, bySetter, again].flatMap((r) => r.errors),
+      ends: [guided, byAttribute, bySetter, again, pushedOff, pushedLive].map((r) => r.end),
+      errors: [guided, byAttribute, bySetter, again, pushedOff, pushedLive].flatMap((r) => r.errors),
+      live: { before: pushedLive.before, frames: pushedLive.frames.size, framesOff: pushedOff.frames.size, lip: live },
       indices: [guided, byAttribute, bySetter, again].map(indices),
       lip: distance(guided.frames, bySetter.frames, lip),
       upper: distance(guided.frames, bySetter.frames, upper),
@@ -107,7 +142,7 @@ test('closure guidance: on by default, off by option, by setter and by attribute
   }, { rate: audio.rate, samples: Array.from(audio.samples), lip: manifest.regions.lip as number[], upper: manifest.regions.upper_face as number[] });
 
   expect(result.errors).toEqual([]);
-  expect(result.ends).toEqual(['ended', 'ended', 'ended', 'ended']);
+  expect(result.ends).toEqual(['ended', 'ended', 'ended', 'ended', 'ended', 'ended']);
   expect(result.defaults).toEqual({ has: true, on: true, elementOn: false, elementPlayerOn: false });
   expect(result.afterSetter).toBe(false);
   // Every run gave the same frames, by index.
@@ -131,4 +166,13 @@ test('closure guidance: on by default, off by option, by setter and by attribute
   // back on gives the guided frames again: same settings, same frames.
   expect(result.offRuns).toBeLessThan(1e-6);
   expect(result.onRuns).toBeLessThan(1e-6);
+
+  // Switched on while pushed audio plays: what was computed before is the unguided stream's, and
+  // the rest of the sentence ("… a big map, and Bob ate a bagel …") is guided.
+  const { before, lip: liveLip } = result.live;
+  console.log(`switched on after frame ${before} of ${result.live.frames}: lips differ by up to ${mm(Math.max(...liveLip.map((d) => d.max)))} mm afterwards`);
+  expect(result.live.frames).toBe(result.live.framesOff);
+  expect(before).toBeGreaterThanOrEqual(3 * nAct);
+  for (const d of liveLip.filter((d) => d.index <= before)) expect(d.max, `lips, frame ${d.index}, before the switch`).toBe(0);
+  expect(Math.max(...liveLip.filter((d) => d.index > before).map((d) => d.max))).toBeGreaterThan(1e-3);
 });
