@@ -13,7 +13,9 @@ from facepolicy.contract.manifest import Contract, ManifestError, read_manifest
 from facepolicy.template import SHIPPED_TEMPLATE
 
 DEFAULT = json.loads((SHIPPED_TEMPLATE / "manifest.json").read_text())
-FILES = ("audio_encoder.onnx", "perception.onnx", "denoiser.onnx", "template.glb", "golden/index.json")
+# Every file the shipped manifest names (its closure detector and pose too, when it has them).
+FILES = tuple([g["file"] for g in DEFAULT["graphs"].values()] + ["template.glb", "golden/index.json"]
+              + ([DEFAULT["closure"]["pose"]["file"]] if "closure" in DEFAULT else []))
 
 
 def sha(data: bytes) -> str:
@@ -27,8 +29,10 @@ def make_model(root: Path, edit=None) -> Path:
     (folder / "golden").mkdir(parents=True)
     m = json.loads(json.dumps(DEFAULT))
     m["files"] = {}
+    pose = DEFAULT.get("closure", {}).get("pose", {}).get("file")
     for name in FILES:
-        data = f"stand-in for {name}\n".encode()
+        # A pose of the right size (zeros), so that the graphs are what onnxruntime trips on.
+        data = bytes(DEFAULT["vertex_count"] * 16) if name == pose else f"stand-in for {name}\n".encode()
         (folder / name).write_bytes(data)
         m["files"][name] = sha(data)
     m["template"]["sha256"] = m["files"]["template.glb"]
@@ -53,7 +57,7 @@ def test_the_stand_in_folder_and_the_shipped_model_load(tmp_path):
     m = read_manifest(make_model(tmp_path))
     assert Contract.from_manifest(m).lookahead_samples == 6668
     shipped = read_manifest(SHIPPED_TEMPLATE)
-    assert Contract.from_manifest(shipped).ddim_steps == shipped["scheduler"]["default_steps"]
+    assert Contract.from_manifest(shipped).ddim_steps == shipped["scheduler"]["ddim_steps"]
 
 
 def _graph(value, listed=True):
@@ -236,13 +240,13 @@ def _digest(value):
     (_set("windows.n_act", 40), r"windows\.n_obs \(8\) and windows\.n_act \(40\) do not fit windows\.horizon"),
     (_set("vertex_count", 10**12), r"field vertex_count is 1000000000000, expected a value in \[1, 1000000\]"),
     (_set("windows.audio_window", 10**400), r"field windows\.audio_window is 1{1}0{400}, expected a value in \[1, 960000\]"),
-    (_set("scheduler.default_steps", 101), r"field scheduler\.default_steps is 101, expected a value in \[1, 100\]"),
+    (_set("scheduler.ddim_steps", 101), r"field scheduler\.ddim_steps is 101, expected a value in \[1, 100\]"),
     (_set("fps", None), r"field fps is null, expected a number"),
     (_set("fps", float("nan")), r"field fps is a number \(NaN\), expected a number \(finite\)"),
     (_set("fps", -30), r"field fps is -30\.0, expected a value > 0"),
     (_set("sample_rate", True), r"field sample_rate is a boolean \(true\), expected an integer"),
     (_del("actions.eps"), r"field actions\.eps is missing"),
-    (_del("scheduler.default_steps"), r"field scheduler\.default_steps is missing"),
+    (_del("scheduler.ddim_steps"), r"field scheduler\.ddim_steps is missing"),
     (_set("scheduler.alphas_cumprod", [0.5]), r"field scheduler\.alphas_cumprod has 1 values, but scheduler\.train_timesteps is 100"),
     (_set("scheduler.alphas_cumprod.3", "x"), r"field scheduler\.alphas_cumprod\.3 is a string"),
     (_set("scheduler.alphas_cumprod.3", 2.0), r"field scheduler\.alphas_cumprod\.3 is 2\.0, expected a value in \(0, 1\]"),
