@@ -122,6 +122,7 @@ def copy_with(folder, tmp_path, edit):
     (lambda m, d: m["closure"].update({"graph": "other"}), r"closure.graph"),
     (lambda m, d: m["files"].pop(POSE_FILE), r"closure pose file closure.bin is not covered"),
     (lambda m, d: m["closure"]["pose"].update({"file": "../closure.bin"}), r"closure.pose.file .*'\.\.'"),
+    (lambda m, d: m.pop("closure"), r"graphs.closure is there but the closure block is not"),
 ])
 def test_broken_closure_fields_are_refused_with_the_field_named(guided, tmp_path, edit, pattern):
     dst = copy_with(guided[1], tmp_path, edit)

@@ -1,6 +1,6 @@
-"""The ONNX graphs of a model folder (three, and the closure detector when the model has guidance): their tensor specs (the manifest's `graphs` block)
-and their export from the PyTorch model, large weights stored as float16 (and a Whisper
-encoder's as int8) by onnx_weights."""
+"""The ONNX graphs of a model folder (three, and the closure detector when the model has
+guidance): their tensor specs (the manifest's `graphs` block) and their export from the PyTorch
+model, large weights stored as float16 (and a Whisper encoder's as int8) by onnx_weights."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -47,9 +47,10 @@ def _graph_module(model, method: str):
 
 
 def export_graphs(model, folder: Path, int8_audio: bool = False, closure: bool = False) -> None:
-    """Writes the graphs (with `closure`, the closure detector too); their large weights are stored as float16 (see onnx_weights),
-    which requires the model's parameters to be rounded to float16 already (export_model does),
-    and with `int8_audio` the audio encoder's int8-grid weights as int8."""
+    """Writes the graphs (with `closure`, the closure detector too); their large weights are
+    stored as float16 (see onnx_weights), which requires the model's parameters to be rounded to
+    float16 already (export_model does), and with `int8_audio` the audio encoder's int8-grid
+    weights as int8."""
     import torch
 
     from ..model.rounding import int8_weights

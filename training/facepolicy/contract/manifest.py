@@ -121,6 +121,9 @@ class Contract:
                                 f"windows.horizon ({c.horizon}); re-export the model")
         if version >= 3 and f.get("closure", dict, optional=True) is not None:
             c = replace(c, closure=_closure_range(f, c, where))
+        elif version >= 3 and f.get(f"graphs.{CLOSURE_GRAPH}", dict, optional=True) is not None:
+            raise ManifestError(f"{where}: graphs.{CLOSURE_GRAPH} is there but the closure block is not; a closure "
+                                "detector without its guidance settings: re-export the model")
         if version >= 2:
             lookahead = f.get("windows.lookahead_samples", int)
             if lookahead != c.lookahead_samples:
