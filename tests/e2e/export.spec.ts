@@ -115,6 +115,10 @@ test('the played animation downloads as a frames file and a glTF that three.js p
     });
     return out;
   };
+  // Sampled 1e-4 s into a LINEAR key, a pose may have moved that share of the way to the next
+  // frame's: the ARKit head's error is measured beyond that allowance (the vertex clip's keys
+  // move far less in 1e-4 s than its 1e-6 bound, so it needs none).
+  const into = 1e-4 * manifest.fps;
   let vertexError = 0, arkitError = 0;
   for (let k = 0; k < count; k += 7) {
     mixer.setTime(k / manifest.fps + 1e-4);
@@ -122,10 +126,11 @@ test('the played animation downloads as a frames file and a glTF that three.js p
     for (let i = 0; i < n; i++) vertexError = Math.max(vertexError, Math.abs(v[i] - frame(k)[i]));
     // The ARKit head, posed by three.js, is the template posed by the solved weights.
     const a = pose(arkit), expected = applyArkitWeights(solver, weights(k));
-    for (let i = 0; i < n; i++) arkitError = Math.max(arkitError, Math.abs(a[i] - expected[i]));
+    const next = k + 1 < count ? applyArkitWeights(solver, weights(k + 1)) : expected;
+    for (let i = 0; i < n; i++) arkitError = Math.max(arkitError, Math.abs(a[i] - expected[i]) - into * Math.abs(next[i] - expected[i]));
   }
   expect(vertexError).toBeLessThan(1e-6);
-  expect(arkitError).toBeLessThan(2e-5); // 1e-4 s into a LINEAR key at most
+  expect(arkitError).toBeLessThan(2e-6);
 });
 
 test('the played animation records as a WebM with its sound, as long as the audio', async ({ page }) => {

@@ -48,7 +48,10 @@ async function visit(page: Page): Promise<Map<string, number>> {
 test('a repeat visit loads the model from Cache Storage, hash-checked; a tampered copy and a new export are fetched again', async ({ browser }) => {
   test.setTimeout(300_000);
   const manifest = manifestJson();
-  const files: string[] = [manifest.graphs.audio_encoder.file, manifest.graphs.perception.file, manifest.graphs.denoiser.file, manifest.template.file];
+  // Every file the model needs: its graphs (a guided model's closure detector among them), the
+  // closure pose where it has one, and the template.
+  const files: string[] = [...Object.values(manifest.graphs as Record<string, { file: string }>).map((g) => g.file),
+    ...(manifest.closure ? [manifest.closure.pose.file] : []), manifest.template.file];
   const size = (f: string) => readFileSync(resolve(MODEL_DIR, f)).length;
   const total = files.reduce((s, f) => s + size(f), 0);
   const context = await browser.newContext();
