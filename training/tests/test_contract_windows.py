@@ -18,6 +18,11 @@ def with_windows(horizon: int, n_obs: int, n_act: int, audio_right: int) -> dict
     w.update(horizon=horizon, n_obs=n_obs, n_act=n_act, audio_right=audio_right,
              executed_slice=[n_obs - 1, n_obs - 1 + n_act],
              audio_window=w["audio_left"] + math.ceil(horizon * spf - 1e-9) + audio_right)
+    if m["schema_version"] >= 2:  # the stored look-ahead a reader checks against these windows
+        w["lookahead_samples"] = w["audio_window"] - w["audio_left"] - math.floor(n_obs * m["sample_rate"] / m["fps"])
+    # A closure detector's shapes follow the horizon: left out, this test is about the windows.
+    m.pop("closure", None)
+    m["graphs"].pop("closure", None)
     return m
 
 

@@ -135,10 +135,23 @@ def test_altered_folder_is_refused(exported, tmp_path):
         read_manifest(copy)
 
 
+def as_schema_1(m: dict) -> dict:
+    """The shipped manifest as the first releases wrote it (schema 1: `default_steps`, no stored
+    look-ahead, no closure guidance), whatever schema the shipped one has now."""
+    m = json.loads(json.dumps(m))
+    if m["schema_version"] >= 2:
+        m["scheduler"]["default_steps"] = m["scheduler"].pop("ddim_steps")
+        m["windows"].pop("lookahead_samples")
+    m.pop("closure", None)
+    m["graphs"].pop("closure", None)
+    m["schema_version"] = 1
+    return m
+
+
 def test_contract_reads_schema_1_and_refuses_a_wrong_lookahead(exported, tmp_path):
     from facepolicy.template import SHIPPED_TEMPLATE
 
-    v1 = read_manifest(SHIPPED_TEMPLATE)  # models/default: schema 1, read as it is
+    v1 = as_schema_1(read_manifest(SHIPPED_TEMPLATE))
     c = Contract.from_manifest(v1)
     assert v1["schema_version"] == 1 and c.ddim_steps == v1["scheduler"]["default_steps"]
     assert c.lookahead_samples == 6668 and c.timesteps_for(1) == v1["scheduler"]["timesteps"]["1"]
