@@ -223,8 +223,9 @@ export function guideFrames(frames: Float32Array, p: ArrayLike<number>, pose: Fl
   if (frames.length !== p.length * size) throw new RangeError(`guideFrames: ${frames.length} values are not ${p.length} frames of ${V} vertices`);
   const f = Math.fround;
   for (let j = 0; j < p.length; j++) {
+    if (!Number.isFinite(p[j])) throw new RangeError(`the closure detector gave ${p[j]} for frame ${j}: the model is broken (re-export it)`);
     const q = f(f(p[j] - from) / span);
-    const g = q < 0 ? 0 : q > 1 ? 1 : q; // NaN stays NaN, as numpy's clip leaves it
+    const g = q < 0 ? 0 : q > 1 ? 1 : q;
     if (g === 0) continue;
     for (let v = 0, o = j * size; v < V; v++, o += 3) {
       const gw = f(g * pose[4 * v + 3]);

@@ -60,6 +60,13 @@ describe('closure guidance', () => {
     for (const j of [2, 3, 4, 5]) expect(moved(j)).toBeGreaterThan(1e-4);
   });
 
+  it('refuses a non-finite probability instead of writing NaN into the face', () => {
+    const V = model.manifest.vertex_count;
+    const frames = new Float32Array(2 * 3 * V).fill(0.01);
+    expect(() => guideFrames(frames, [0.5, Number.NaN], model.closurePose!, Math.fround(FROM), Math.fround(TO - FROM)))
+      .toThrow(/closure detector gave NaN for frame 1/);
+  });
+
   it('switched off, a step gives the unguided frames, and guiding those gives the guided step', async () => {
     const { golden } = model;
     const s = golden.index.stream;

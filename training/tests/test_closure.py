@@ -106,6 +106,12 @@ def test_a_sure_detector_seals_the_lips_and_an_unsure_one_changes_nothing(templa
     assert pose[template.lip, 3].min() == 1.0 and 0 <= pose[:, 3].min() and pose[:, 3].max() <= 1
 
 
+def test_a_non_finite_probability_is_refused(template):
+    frames = np.repeat(template.neutral[None], 2, axis=0).astype(np.float32)
+    with pytest.raises(ValueError, match="non-finite probabilities"):
+        guide_frames(frames, np.array([0.5, np.nan], np.float32), sealed_lips_pose(template), 0.1, 0.5)
+
+
 def copy_with(folder, tmp_path, edit):
     dst = tmp_path / "m"
     shutil.copytree(folder, dst)

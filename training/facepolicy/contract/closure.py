@@ -37,6 +37,9 @@ class ClosureRange:
 
 def guide_frames(frames: np.ndarray, p: np.ndarray, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """frames (N, V, 3) pulled toward the sealed lips by g(p[n]) * w_v; pose (V, 4) = sealed xyz, w."""
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"the closure detector gave non-finite probabilities {np.asarray(p)}: the model is broken "
+                         "(re-export it)")
     g = ClosureRange(lo, hi).strength(p)
     sealed, w = pose[:, :3].astype(np.float32), pose[:, 3].astype(np.float32)
     frames = np.asarray(frames, np.float32)
