@@ -67,9 +67,12 @@ def write_pose(path: Path, pose: np.ndarray) -> None:
     path.write_bytes(np.ascontiguousarray(pose, "<f4").tobytes())
 
 
-def manifest_block(r: ClosureRange, vertex_count: int) -> dict:
+VISEME_HEAD = f"softmax of the model's viseme head, class {VISEME} (p b m)"
+
+
+def manifest_block(r: ClosureRange, vertex_count: int, detector: str = VISEME_HEAD) -> dict:
+    """The manifest's `closure` block; `detector` says in words what closure.onnx computes."""
     return {"graph": GRAPH, "pose": {"file": POSE_FILE, "dtype": "float32", "shape": [vertex_count, 4]},
             "from": r.lo, "to": r.hi, "viseme": VISEME,
-            "method": f"detector: softmax of the model's viseme head, class {VISEME} (p b m); pose: the corpus rules' "
-                      f"{VISEME} pose on the template; weight: smoothstep of the vertex's share of {WEIGHT_MORPH}'s "
-                      f"largest displacement from {WEIGHT_FROM} to {WEIGHT_TO}"}
+            "method": f"detector: {detector}; pose: the corpus rules' {VISEME} pose on the template; weight: smoothstep "
+                      f"of the vertex's share of {WEIGHT_MORPH}'s largest displacement from {WEIGHT_FROM} to {WEIGHT_TO}"}

@@ -27,8 +27,14 @@ def graph_specs(cfg, closure: bool = False) -> dict:
                      "outputs": [tensor("noise", cfg.horizon, cfg.action_channels)]},
     }
     if closure:
-        specs["closure"] = {"file": "closure.onnx", "inputs": [features], "outputs": [tensor("closure", cfg.horizon)]}
+        specs["closure"] = closure_graph_spec(features, cfg.horizon)
     return specs
+
+
+def closure_graph_spec(features: dict, horizon: int) -> dict:
+    """The closure detector's entry in `graphs`: the audio encoder's features in, H probabilities out."""
+    return {"file": "closure.onnx", "inputs": [features],
+            "outputs": [{"name": "closure", "shape": ["batch", horizon], "dtype": "float32"}]}
 
 
 def _graph_module(model, method: str):

@@ -409,6 +409,11 @@ def build_manifest(cfg, graphs: dict, template, folder: Path, trained: bool, gol
     }
     if training is not None:
         manifest["training"] = training
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json")
-    manifest["files"] = {str(p.relative_to(folder)): sha256_file(p) for p in files}
+    manifest["files"] = folder_hashes(folder)
     return manifest
+
+
+def folder_hashes(folder: Path) -> dict[str, str]:
+    """The manifest's `files` block: the sha256 of every file in `folder` but the manifest."""
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json")
+    return {str(p.relative_to(folder)): sha256_file(p) for p in files}

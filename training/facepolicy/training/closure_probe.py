@@ -19,6 +19,7 @@ import numpy as np
 
 from ..animation.visemes import VISEME_ID
 from ..contract.closure import GRAPH, POSE_FILE, VISEME, ClosureRange, manifest_block, sealed_lips_pose, write_pose
+from ..contract.graphs import closure_graph_spec
 from ..contract.windows import audio_window, first_horizon_frame
 
 PROBE_METHOD = "probe (one hidden layer over each row and its neighbours) on the frozen audio features"
@@ -168,17 +169,14 @@ def upgrade_manifest(m: dict, contract, r: ClosureRange, probe_info: dict) -> di
         m["scheduler"]["ddim_steps"] = m["scheduler"].pop("default_steps")
         m["windows"]["lookahead_samples"] = contract.lookahead_samples
     m["schema_version"] = 3
-    audio = m["graphs"]["audio_encoder"]["outputs"][0]
-    m["graphs"][GRAPH] = {"file": f"{GRAPH}.onnx", "inputs": [audio],
-                          "outputs": [{"name": "closure", "shape": ["batch", contract.horizon], "dtype": "float32"}]}
-    m["closure"] = {**manifest_block(r, contract.vertex_count), "probe": probe_info}
-    m["closure"]["method"] = m["closure"]["method"].replace("softmax of the model's viseme head", PROBE_METHOD)
+    m["graphs"][GRAPH] = closure_graph_spec(m["graphs"]["audio_encoder"]["outputs"][0], contract.horizon)
+    m["closure"] = {**manifest_block(r, contract.vertex_count, PROBE_METHOD), "probe": probe_info}
     return m
 
 
 def run(args) -> int:
     from ..contract.golden import rerun_golden_stream
-    from ..contract.manifest import read_manifest, sha256_file
+    from ..contract.manifest import folder_hashes, read_manifest
     from ..contract.runtimes import OnnxRuntime
     from ..cores import passive_omp_wait
     from ..datasets import open_dataset
@@ -238,8 +236,7 @@ def run(args) -> int:
         # The golden stream is run again with the guidance on (same audio, same noise).
         guided = OnnxRuntime(tmp, threads=args.threads, verify=False)
         rerun_golden_stream(tmp, guided)
-        manifest["files"] = {str(p.relative_to(tmp)): sha256_file(p)
-                             for p in sorted(tmp.rglob("*")) if p.is_file() and p.name != "manifest.json"}
+        manifest["files"] = folder_hashes(tmp)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         read_manifest(tmp)  # every hash and field as a reader checks them
         replace_folder(tmp, out)
