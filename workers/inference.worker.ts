@@ -4,7 +4,7 @@
  * later: the face's state lives in the PolicyStream, not in the sessions, so a switch loses nothing.
  */
 import { FacePolicyError, toFacePolicyError } from '../src/core/errors';
-import type { Manifest } from '../src/core/manifest';
+import { articulationGainProblem, type Manifest } from '../src/core/manifest';
 import { AudioStream, gaussianNoise, PolicyStream } from '../src/core/policy';
 import type { BackendInfo, FromWorker, GoldenStream, SelfTestResult, ToWorker } from '../src/core/protocol';
 import { chooseWasmThreads, type ThreadChoice } from '../src/core/threads';
@@ -32,6 +32,7 @@ let manifest: Manifest | undefined;
 let buffers: GraphBuffers | undefined;
 let template: Float32Array | undefined;
 let closurePose: Float32Array | undefined;
+let articulationWeights: Float32Array | undefined;
 let graphs: OrtGraphs | undefined;
 let info: BackendInfo | undefined;
 let wasmThreads: ThreadChoice = { threads: 1, reason: '1 thread' };
@@ -59,7 +60,7 @@ async function handle(msg: ToWorker): Promise<void> {
         break;
       case 'start': {
         if (!manifest || !graphs || !template) throw new FacePolicyError('model-load-failed', 'start before the model was loaded');
-        const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed), { closurePose });
+        const loop = new PolicyStream(manifest, template, graphs, gaussianNoise(msg.seed), { closurePose, articulationWeights });
         loop.ddimSteps = msg.ddimSteps;
         streams.set(msg.stream, { id: msg.stream, loop, audio: new AudioStream(), ended: false, window: new Float32Array(loop.audioWindow) });
         break;
@@ -81,11 +82,16 @@ async function handle(msg: ToWorker): Promise<void> {
         if (msg.ddimSteps !== undefined && !manifest?.scheduler.timesteps[String(msg.ddimSteps)]) {
           throw new FacePolicyError('inference-failed', `this model supports DDIM step counts ${Object.keys(manifest?.scheduler.timesteps ?? {}).join(', ')}, not ${msg.ddimSteps}`);
         }
+        if (msg.articulationGain !== undefined && articulationGainProblem(msg.articulationGain)) {
+          throw new FacePolicyError('inference-failed', articulationGainProblem(msg.articulationGain)!);
+        }
         for (const s of streams.values()) {
           if (msg.stream !== undefined && s.id !== msg.stream) continue;
           if (msg.ddimSteps !== undefined) s.loop.ddimSteps = msg.ddimSteps;
           // Kept false on a model without guidance, so the loop's flag says what its steps do.
           if (msg.closureGuidance !== undefined) s.loop.closureGuidance = msg.closureGuidance && s.loop.hasClosureGuidance;
+          // Ignored by a loop without a gain (it stays 1, so the loop's value says what its steps do).
+          if (msg.articulationGain !== undefined) s.loop.articulationGain = msg.articulationGain;
         }
         break;
       case 'selftest':
@@ -118,10 +124,15 @@ async function init(msg: InitMessage): Promise<void> {
   buffers = msg.graphs;
   template = msg.template;
   closurePose = msg.closurePose;
+  articulationWeights = msg.articulationWeights;
   // A guided model without its detector or pose would draw frames of neither loop: refused here, not mid-stream.
   if (manifest.closure && (!closurePose || !buffers.closure)) {
     throw new FacePolicyError('model-load-failed',
       `${manifest.name} has closure guidance, but the worker got no ${!buffers.closure ? manifest.graphs.closure?.file ?? 'closure graph' : manifest.closure.pose.file}: the page must send the loaded model's closure graph and pose`);
+  }
+  if (manifest.articulation && !articulationWeights) {
+    throw new FacePolicyError('model-load-failed',
+      `${manifest.name} has an articulation gain, but the worker got no ${manifest.articulation.weights.file}: the page must send the loaded model's articulation weights`);
   }
   wasmPaths = msg.wasmPaths;
   wasmThreads = chooseWasmThreads({ requested: msg.threads, cores: msg.cores || scope.navigator.hardwareConcurrency || 1, crossOriginIsolated: scope.crossOriginIsolated });
@@ -231,7 +242,7 @@ function exclusive<T>(fn: () => Promise<T>): Promise<T> {
 async function selfTest(g: GoldenStream): Promise<SelfTestResult> {
   const t0 = performance.now();
   const run = async () => {
-    const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k], { closurePose });
+    const loop = new PolicyStream(manifest!, template!, graphs!, (k) => g.noises[k], { closurePose, articulationWeights });
     loop.ddimSteps = g.ddimSteps;
     loop.initialNoiseScale = g.initialNoiseScale;
     const audio = new AudioStream();

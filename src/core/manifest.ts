@@ -6,14 +6,21 @@ import { StreamWindows } from './windows';
  * The model contract (docs/model-contract.md), as the browser reads it. Everything the runtime
  * knows about a model comes from here; `validateManifest` refuses anything inconsistent before a
  * single graph is loaded, so a bad export fails with a message instead of a garbled face.
- * Versions 1, 2 and 3 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
- * `windows.lookahead_samples`), and version 3's optional closure guidance when the model has it.
- * The `config` block is provenance only: nothing here reads it.
+ * Versions 1 to 4 are read; the result always has version 2's fields (`scheduler.ddim_steps`,
+ * `windows.lookahead_samples`), version 3's optional closure guidance and version 4's optional
+ * articulation gain when the model has them. The `config` block is provenance only: nothing here
+ * reads it.
  */
-export const SCHEMA_VERSIONS_READ = [1, 2, 3];
+export const SCHEMA_VERSIONS_READ = [1, 2, 3, 4];
 
 /** The first schema version that may carry closure guidance (contract section 6a). */
 export const CLOSURE_SCHEMA_VERSION = 3;
+
+/** The first schema version that may carry an articulation gain (contract section 6b). */
+export const ARTICULATION_SCHEMA_VERSION = 4;
+
+/** The largest articulation gain a manifest or a page may ask for (contract section 6b). */
+export const MAX_ARTICULATION_GAIN = 4;
 
 export interface TensorSpec {
   name: string;
@@ -63,6 +70,8 @@ export interface Manifest {
   graphs: { audio_encoder: GraphSpec; perception: GraphSpec; denoiser: GraphSpec; closure?: GraphSpec };
   /** Closure guidance (schema 3, optional): present exactly when `graphs.closure` is. */
   closure?: ClosureSpec;
+  /** Articulation gain (schema 4, optional): the emitted frames' mouth motion scaled up. */
+  articulation?: ArticulationSpec;
   template: { file: string; mesh: string; sha256?: string };
   regions: { lip: number[]; upper_face: number[] };
   golden?: { file: string };
@@ -83,6 +92,31 @@ export interface ClosureSpec {
   /** Provenance: which viseme class the detector hears, how the pose and weights were made. */
   viseme?: string;
   method?: string;
+}
+
+/**
+ * The articulation gain of contract section 6b. The history keeps the loop's frames x; what is
+ * emitted is y_v = x_v + k d, d = x_v - template_v, k = (G - 1) w_v (1 - d0 / |d|) where
+ * |d| > d0, else 0: large mouth motion is scaled by about G, small motion left as it is.
+ */
+export interface ArticulationSpec {
+  /** G, 0 < G <= 4 (1: no change). */
+  gain: number;
+  /** d0 >= 0, metres: displacements from the template up to d0 are not scaled. */
+  dead_zone: number;
+  /** Per vertex a weight in [0, 1]: [vertex_count] float32. */
+  weights: { file: string; dtype: 'float32'; shape: [number] };
+  /** Provenance: how G, d0 and the weights were chosen. */
+  method?: string;
+}
+
+/**
+ * Why `g` cannot be an articulation gain (a finite number with 0 < G <= 4), or undefined when it
+ * can: one rule for the manifest, the loop and the page's setting.
+ */
+export function articulationGainProblem(g: unknown): string | undefined {
+  if (typeof g === 'number' && Number.isFinite(g) && g > 0 && g <= MAX_ARTICULATION_GAIN) return undefined;
+  return `the articulation gain must be a finite number with 0 < gain <= ${MAX_ARTICULATION_GAIN} (1: off), not ${typeof g === 'number' ? String(g) : JSON.stringify(g)}`;
 }
 
 /** The tensor names the streaming loop feeds and reads (fixed by the contract, not the model). */
@@ -111,8 +145,8 @@ export function modelGraphNames(m: Manifest): AnyGraphName[] {
 
 /** One file a model needs before it runs: which field names it, its sha256, and what it is. */
 export interface ModelFile {
-  /** A graph's name, `template`, or `closure_pose`. */
-  key: AnyGraphName | 'template' | 'closure_pose';
+  /** A graph's name, `template`, `closure_pose`, or `articulation_weights`. */
+  key: AnyGraphName | 'template' | 'closure_pose' | 'articulation_weights';
   /** The manifest field that names the file (for error messages). */
   field: string;
   file: string;
@@ -123,7 +157,8 @@ export interface ModelFile {
 
 /**
  * Every file a validated manifest's model needs at load time (not the golden vectors): the
- * graphs, the template, and a guided model's closure.onnx and closure.bin. The loader fetches
+ * graphs, the template, a guided model's closure.onnx and closure.bin, and the articulation
+ * weights (articulation.bin) of a model with a gain. The loader fetches
  * and hash-checks exactly these, and keeps exactly these in Cache Storage.
  */
 export function modelFiles(m: Manifest): ModelFile[] {
@@ -133,6 +168,10 @@ export function modelFiles(m: Manifest): ModelFile[] {
   });
   out.push({ key: 'template', field: 'template.file', file: m.template.file, sha256: templateSha256(m), graph: false });
   if (m.closure) out.push({ key: 'closure_pose', field: 'closure.pose.file', file: m.closure.pose.file, sha256: m.files[m.closure.pose.file], graph: false });
+  if (m.articulation) {
+    const file = m.articulation.weights.file;
+    out.push({ key: 'articulation_weights', field: 'articulation.weights.file', file, sha256: m.files[file], graph: false });
+  }
   return out;
 }
 
@@ -156,6 +195,8 @@ export function validateManifest(raw: unknown, url: string): Manifest {
     delete m.closure;
     if (isObject(m.graphs)) delete m.graphs.closure;
   }
+  // Likewise the gain is schema 4's: an older manifest's frames are emitted as the loop made them.
+  if (m.schema_version < ARTICULATION_SCHEMA_VERSION) delete m.articulation;
   const num = (path: string, v: unknown, test: (x: number) => boolean, what: string) => {
     if (typeof v !== 'number' || !Number.isFinite(v) || !test(v)) fail(`${path} must be ${what} (got ${JSON.stringify(v)})`);
   };
@@ -193,6 +234,7 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   validateScheduler(m.scheduler, fail);
   validateGraphs(m, fail);
   validateClosure(m, fail);
+  validateArticulation(m, fail);
   const t = m.template;
   if (!t || typeof t.file !== 'string' || typeof t.mesh !== 'string') fail('template must name a file and a mesh');
   for (const region of ['lip', 'upper_face'] as const) {
@@ -206,6 +248,7 @@ export function validateManifest(raw: unknown, url: string): Manifest {
     ...ALL_GRAPHS.filter((g) => m.graphs?.[g]).map((g): [string, unknown] => [`graphs.${g}.file`, m.graphs[g]!.file]),
     ['template.file', t?.file],
     ...(isObject(m.closure) && isObject(m.closure.pose) ? [['closure.pose.file', m.closure.pose.file] as [string, unknown]] : []),
+    ...(articulationFile(m) !== undefined ? [['articulation.weights.file', articulationFile(m)] as [string, unknown]] : []),
     ...(m.golden !== undefined ? [['golden.file', m.golden?.file] as [string, unknown]] : []),
   ];
   if (typeof m.files === 'object' && m.files !== null) for (const f of Object.keys(m.files)) paths.push([`files key`, f]);
@@ -216,7 +259,7 @@ export function validateManifest(raw: unknown, url: string): Manifest {
   const hex = (x: unknown) => typeof x === 'string' && /^[0-9a-f]{64}$/.test(x);
   if (typeof m.files !== 'object' || m.files === null) fail('files (sha256 of every file) is missing');
   else {
-    const needed = [...ALL_GRAPHS.map((g) => m.graphs?.[g]?.file), isObject(m.closure) ? m.closure.pose?.file : undefined]
+    const needed = [...ALL_GRAPHS.map((g) => m.graphs?.[g]?.file), isObject(m.closure) ? m.closure.pose?.file : undefined, articulationFile(m)]
       .filter((f): f is string => typeof f === 'string');
     for (const f of needed) {
       if (!hex(m.files[f])) fail(`files has no sha256 for ${f}`);
@@ -329,6 +372,36 @@ function validateClosure(m: Manifest, fail: (msg: string) => void): void {
   }
 }
 
+/**
+ * The articulation gain (contract section 6b): an object with 0 < gain <= 4, dead_zone >= 0
+ * (metres) and [vertex_count] float32 weights (older schemas have none: validateManifest drops
+ * the block first).
+ */
+function validateArticulation(m: Manifest, fail: (msg: string) => void): void {
+  const a = m.articulation as unknown;
+  if (a === undefined) return;
+  if (!isObject(a)) return void fail(`articulation must be an object {gain, dead_zone, weights} (got ${JSON.stringify(a)})`);
+  const finite = (x: unknown): x is number => typeof x === 'number' && Number.isFinite(x);
+  if (articulationGainProblem(a.gain)) {
+    fail(`articulation.gain must be a finite number with 0 < gain <= ${MAX_ARTICULATION_GAIN} (got ${JSON.stringify(a.gain)})`);
+  }
+  if (!finite(a.dead_zone) || !(a.dead_zone >= 0)) fail(`articulation.dead_zone must be a finite number >= 0, in metres (got ${JSON.stringify(a.dead_zone)})`);
+  const w = a.weights;
+  if (!isObject(w)) return void fail(`articulation.weights must be {file, dtype, shape} (got ${JSON.stringify(w)})`);
+  if (typeof w.file !== 'string') fail(`articulation.weights.file must name a file (got ${JSON.stringify(w.file)})`);
+  if (w.dtype !== 'float32') fail(`articulation.weights.dtype is ${JSON.stringify(w.dtype)}, expected "float32"`);
+  const V = m.vertex_count, shape = w.shape;
+  if (!Array.isArray(shape) || shape.length !== 1 || shape[0] !== V) {
+    fail(`articulation.weights.shape is ${JSON.stringify(shape)}, expected [${V}] (one weight per vertex)`);
+  }
+}
+
+/** The articulation weights' file name when the manifest's block names one (before validation). */
+function articulationFile(m: Manifest): string | undefined {
+  const a = m.articulation as unknown;
+  return isObject(a) && isObject(a.weights) && typeof a.weights.file === 'string' ? a.weights.file : undefined;
+}
+
 const ALL_GRAPHS: AnyGraphName[] = [...GRAPH_NAMES, 'closure'];
 
 function isObject(x: unknown): x is Record<string, unknown> {
@@ -356,6 +429,27 @@ export function readClosurePose(m: Manifest, bytes: ArrayBuffer, url: string): F
     }
   }
   return pose;
+}
+
+/**
+ * The articulation weights (articulation.bin) of a model with a gain: V float32 little-endian,
+ * each in [0, 1]. Refused, naming the file, when its size is not V * 4 bytes or a weight is not
+ * finite or lies outside [0, 1] (the bytes passed their sha256 check, so the export is broken).
+ */
+export function readArticulationWeights(bytes: ArrayBuffer, vertexCount: number, url: string): Float32Array {
+  if (bytes.byteLength !== vertexCount * 4) {
+    throw new FacePolicyError('model-load-failed',
+      `${url} is ${bytes.byteLength} bytes, but articulation.weights needs ${vertexCount * 4} (${vertexCount} vertices x 1 float32 weight). Re-export the model.`);
+  }
+  const weights = new Float32Array(bytes.slice(0));
+  for (let v = 0; v < vertexCount; v++) {
+    const w = weights[v];
+    if (!(w >= 0 && w <= 1)) {
+      throw new FacePolicyError('model-load-failed',
+        `${url}: vertex ${v} has the articulation weight ${w}, which is not a number in [0, 1]. Re-export the model.`);
+    }
+  }
+  return weights;
 }
 
 /** The template's sha256 (template.sha256, else files[template.file]; validateManifest requires one). */

@@ -1,4 +1,4 @@
-import type { Manifest } from './manifest';
+import { articulationGainProblem, type Manifest } from './manifest';
 import { StreamWindows } from './windows';
 import { accumulateInto, type ActionParams } from './actions';
 import { ddimStep } from './ddim';
@@ -22,6 +22,11 @@ export interface PolicyStreamOptions {
    * x, y, z and weight. Required exactly when the manifest has a `closure` block.
    */
   closurePose?: Float32Array;
+  /**
+   * The articulation weights of a model with a gain (articulation.bin, `readArticulationWeights`):
+   * one per vertex. Required exactly when the manifest has an `articulation` block.
+   */
+  articulationWeights?: Float32Array;
 }
 
 /** Per-step intermediates, for parity tests and diagnostics. */
@@ -34,7 +39,7 @@ export interface StepRecord {
   observation: Float32Array;
   noise: Float32Array;
   actions: Float32Array;
-  /** The emitted frames (guided, when guidance ran). */
+  /** The emitted frames (guided when guidance ran, and gained when the gain did; `states` keep them un-gained). */
   frames: Float32Array;
   /** The closure detector's H probabilities, when guidance ran this step. */
   closure?: Float32Array;
@@ -64,6 +69,11 @@ export type NoiseSource = (stepIndex: number, length: number, out?: Float32Array
  * A guided model (contract section 6a) then pulls each emitted frame toward its sealed-lips pose,
  * as strongly as its closure detector hears /p b m/ in that frame's audio; the guided frames are
  * what is emitted and what the history keeps. `closureGuidance = false` gives the plain loop's frames.
+ *
+ * A model with an articulation gain (contract section 6b) then scales up the mouth's larger
+ * motion on the emitted frames only: the history keeps the frames as the loop (and guidance) made
+ * them, so the policy observes its own frames as it was trained to. `articulationGain = 1` emits
+ * those frames unchanged.
  */
 export class PolicyStream {
   readonly windows: StreamWindows;
@@ -98,6 +108,10 @@ export class PolicyStream {
   closureGuidance: boolean;
   /** The guidance's constants in float32, as the Python reference computes them. */
   private readonly guide?: { pose: Float32Array; from: number; span: number };
+  /** The model has an articulation gain (an `articulation` block and its weights). */
+  readonly hasArticulation: boolean;
+  private readonly articulation?: { weights: Float32Array; deadZone: number };
+  private gain = 1;
 
   constructor(
     manifest: Manifest,
@@ -134,6 +148,32 @@ export class PolicyStream {
     }
     this.hasClosureGuidance = this.guide !== undefined;
     this.closureGuidance = this.hasClosureGuidance;
+    const articulation = manifest.articulation, weights = options.articulationWeights;
+    if (articulation && !weights) throw new Error(`this model has an articulation gain (manifest articulation): pass its weights (${articulation.weights.file}) as options.articulationWeights`);
+    if (weights && !articulation) throw new Error('articulation weights were given, but the manifest has no articulation gain');
+    if (articulation && weights) {
+      if (weights.length !== manifest.vertex_count) {
+        throw new Error(`the articulation weights have ${weights.length} values, the manifest's ${manifest.vertex_count} vertices need one each`);
+      }
+      this.articulation = { weights, deadZone: articulation.dead_zone };
+      this.gain = articulation.gain;
+    }
+    this.hasArticulation = this.articulation !== undefined;
+  }
+
+  /**
+   * The articulation gain G applied to the emitted frames from the next step on (default: the
+   * model's; 1, the default of a model without a gain, emits the loop's frames unchanged). A
+   * model without a gain has no weights to apply it with: it stays 1 there whatever is set.
+   */
+  get articulationGain(): number {
+    return this.gain;
+  }
+
+  set articulationGain(g: number) {
+    const problem = articulationGainProblem(g);
+    if (problem) throw new RangeError(problem);
+    if (this.articulation) this.gain = g;
   }
 
   /**
@@ -172,13 +212,16 @@ export class PolicyStream {
     const frames = new Float32Array(this.nAct * this.frameSize);
     this.clampedActions += accumulateInto(this.current, executed, this.template, this.action, frames);
     if (closure) guideFrames(frames, closure.subarray(this.nObs - 1, this.nObs - 1 + this.nAct), this.guide!.pose, this.guide!.from, this.guide!.span);
+    const states = record ? this.history.slice() : undefined;
+    // The history takes the frames first: the gain changes only what is emitted.
+    this.pushHistory(frames);
+    if (this.articulation && this.gain !== 1) articulateFrames(frames, this.template, this.articulation.weights, this.gain, this.articulation.deadZone);
     if (record) {
       record({
         c: this.c, audioWindowStart: this.windows.audioWindowStart(this.c), audioWindow: window, audioFeatures: features,
-        states: this.history.slice(), observation, noise, actions: sample.slice(), frames, ...(closure ? { closure } : {}),
+        states: states!, observation, noise, actions: sample.slice(), frames, ...(closure ? { closure } : {}),
       });
     }
-    this.pushHistory(frames);
     this.c += this.nAct;
     this.stepIndex++;
     return frames;
@@ -233,6 +276,33 @@ export function guideFrames(frames: Float32Array, p: ArrayLike<number>, pose: Fl
       frames[o] = frames[o] + f(gw * f(pose[4 * v] - frames[o]));
       frames[o + 1] = frames[o + 1] + f(gw * f(pose[4 * v + 1] - frames[o + 1]));
       frames[o + 2] = frames[o + 2] + f(gw * f(pose[4 * v + 2] - frames[o + 2]));
+    }
+  }
+}
+
+/**
+ * The articulation gain (contract section 6b) on consecutive frames, in place: every vertex v
+ * with a weight w_v > 0 moves along its displacement from the template, d = x_v - template_v, by
+ * k = (G - 1) w_v (1 - d0 / |d|) where |d| > d0 (else not at all), y_v = float32(x_v + k d).
+ * Every operation is in double precision, in the order of the Python reference
+ * (contract/articulation.py, articulate_frames), so both give the same bits.
+ */
+export function articulateFrames(frames: Float32Array, template: Float32Array, weights: Float32Array, gain: number, deadZone: number): void {
+  const size = template.length, V = weights.length;
+  if (size !== 3 * V) throw new RangeError(`articulateFrames: the template has ${size / 3} vertices, the weights ${V}`);
+  if (frames.length % size !== 0) throw new RangeError(`articulateFrames: ${frames.length} values are not whole frames of ${V} vertices`);
+  const g1 = gain - 1;
+  for (let o0 = 0; o0 < frames.length; o0 += size) {
+    for (let v = 0, o = o0, t = 0; v < V; v++, o += 3, t += 3) {
+      const w = weights[v];
+      if (w === 0) continue;
+      const dx = frames[o] - template[t], dy = frames[o + 1] - template[t + 1], dz = frames[o + 2] - template[t + 2];
+      const n = Math.sqrt(dx * dx + dy * dy + dz * dz);
+      // Inside the dead zone k = 0, and x + 0 d is still computed: it is x, down to the sign of a zero.
+      const k = n > deadZone ? (g1 * w) * (1 - deadZone / n) : 0;
+      frames[o] = frames[o] + k * dx; // the Float32Array rounds once, as float32() does
+      frames[o + 1] = frames[o + 1] + k * dy;
+      frames[o + 2] = frames[o + 2] + k * dz;
     }
   }
 }

@@ -19,6 +19,8 @@ export type ToWorker =
       template: Float32Array;
       /** A guided model's sealed-lips pose (closure.bin: vertex_count x [x, y, z, weight]). */
       closurePose?: Float32Array;
+      /** The articulation weights of a model with a gain (articulation.bin: one per vertex). */
+      articulationWeights?: Float32Array;
       backend: BackendPreference;
       /** WASM threads; 0 = choose (needs cross-origin isolation to exceed 1). */
       threads: number;
@@ -41,9 +43,11 @@ export type ToWorker =
   /**
    * Settings of one stream, or of every open stream when `stream` is left out; a field left out
    * keeps its value. They apply from the stream's next step. `closureGuidance` (contract section
-   * 6a; a new stream starts with it on) does nothing on a model without guidance.
+   * 6a; a new stream starts with it on) does nothing on a model without guidance;
+   * `articulationGain` (section 6b, 0 < G <= 4; a new stream starts with the model's, 1 is off)
+   * does nothing on a model without a gain.
    */
-  | { type: 'config'; stream?: number; ddimSteps?: number; closureGuidance?: boolean }
+  | { type: 'config'; stream?: number; ddimSteps?: number; closureGuidance?: boolean; articulationGain?: number }
   /** Runs the model's golden streaming case on the current backend (a self-test of this browser). */
   | { type: 'selftest'; id: number; golden: GoldenStream }
   /** Destroys the WebGPU device, exactly what a lost GPU does to a running session (tests). */

@@ -3,6 +3,7 @@
  * (src/player/), the same runtime the <face-policy> element and createFace use.
  */
 import type { FacePolicyErrorCode } from '../core/errors';
+import { articulationGainProblem } from '../core/manifest';
 import type { BackendPreference } from '../core/protocol';
 import { MAX_VERTEX_ANIMATION_FRAMES } from '../export/gltf-export';
 import { MouthMeter } from '../face/mouth';
@@ -28,10 +29,14 @@ const backend = (['auto', 'webgpu', 'wasm'].includes(params.get('backend') ?? ''
 const hook = new TestHook();
 (window as unknown as { __facepolicy: TestHook }).__facepolicy = hook;
 const plot = new LivePlot(ui.plot, 240, ' mm');
+// ?articulation-gain=1: the loop's frames without the model's gain, to compare (any 0 < G <= 4 is accepted).
+const gainParam = params.get('articulation-gain');
+const gainProblem = gainParam === null ? undefined : articulationGainProblem(gainParam.trim() === '' ? NaN : Number(gainParam));
 // The app build bundles onnxruntime-web with its worker; the KTX2 transcoder is served at /vendor/basis/.
 const player = new FacePlayer(ui.canvas, {
   backend, threads: Number(params.get('threads') ?? 0) || 0, workerHangMs: Number(params.get('workerHangMs') ?? 0) || undefined, assetsBase: `${import.meta.env.BASE_URL}vendor/`, bundledOrt: true,
   closureGuidance: params.get('closure-guidance') !== 'off', // ?closure-guidance=off: the model's plain frames, to compare
+  articulationGain: gainParam === null || gainProblem ? undefined : Number(gainParam),
 });
 let meter: MouthMeter | undefined;
 /** Counts this page's play requests: only the latest one updates the page. */
@@ -48,6 +53,7 @@ function showError(code: FacePolicyErrorCode, message: string): void {
   hook.error = { code, message };
   showMessage('error', message, code);
 }
+if (gainProblem) showError('inference-failed', `?articulation-gain=${gainParam}: ${gainProblem}; the model's own gain plays.`);
 const setExportButtons = (enabled: boolean, video = enabled) => {
   ui.exportGltf.disabled = ui.exportFrames.disabled = !enabled;
   ui.recordVideo.disabled = !video;

@@ -24,6 +24,7 @@ export const ELEMENT_ATTRIBUTES = {
   textures: ['textures', 'textures'],
   arkit: ['arkit', 'boolean'],
   'closure-guidance': ['closureGuidance', 'on-off'],
+  'articulation-gain': ['articulationGain', 'number'],
   'camera-yaw': ['cameraYaw', 'number'],
   'camera-pitch': ['cameraPitch', 'number'],
   'camera-fov': ['cameraFov', 'number'],
@@ -64,6 +65,12 @@ export interface FacePolicyProperties {
    * "off"; null removes the attribute (on).
    */
   closureGuidance: boolean;
+  /**
+   * Articulation gain of a model that has one (`articulation-gain`; contract section 6b): a finite
+   * number with 0 < G <= 4, 1 shows the loop's frames unchanged; null (absent, or not a number)
+   * is the model's own. Applies at once to what plays; a value out of range fires `error`.
+   */
+  articulationGain: number | null;
   cameraYaw: number | null;
   cameraPitch: number | null;
   cameraFov: number | null;

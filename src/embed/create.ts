@@ -1,5 +1,5 @@
 import type { FaceOptions } from '../player/events';
-import { FacePlayer } from '../player/face-player';
+import { checkGain, FacePlayer } from '../player/face-player';
 
 /**
  * A face in `target`: a canvas of your own, or any element, which gets a canvas filling it.
@@ -7,6 +7,7 @@ import { FacePlayer } from '../player/face-player';
  * failures are fired as `error` events too. `dispose()` removes a canvas made here.
  */
 export function createFace(target: HTMLElement, options: FaceOptions = {}): FacePlayer {
+  if (options.articulationGain !== undefined) checkGain(options.articulationGain); // before a canvas is added
   let canvas: HTMLCanvasElement;
   let made = false;
   if (target instanceof HTMLCanvasElement) {

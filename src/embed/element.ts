@@ -1,9 +1,10 @@
 import type { BackendPreference } from '../core/protocol';
 import type { CameraOptions } from '../face/FaceRenderer';
 import type { AttachOptions, AttachSource, AudioInput, FaceEventMap, FaceOptions, PcmChunk } from '../player/events';
-import { FacePlayer } from '../player/face-player';
+import { checkGain, FacePlayer } from '../player/face-player';
 import type { LoadProgress } from '../player/model-loader';
 import { FacePolicyError } from '../core/errors';
+import { articulationGainProblem } from '../core/manifest';
 import { defineReflectedProperties, upgradeProperties, type FacePolicyProperties } from './attributes';
 import { ProgressFraction, type ProgressDetail } from './progress';
 
@@ -32,14 +33,14 @@ const CAMERA_ATTRIBUTES: Record<string, keyof CameraOptions> = {
 /**
  * `<face-policy model="models/default/" src="speech.wav" autoplay>`: a talking face in a shadow
  * root. Attributes: model, src, autoplay, allow-cross-origin (a model folder on another origin, read at each load), assets (base URL of the library's runtime files),
- * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, closure-guidance (on | off), camera-yaw, camera-pitch,
+ * ddim-steps (old name: steps), backend (auto | wasm | webgpu), threads, background, textures (all | plain), arkit, closure-guidance (on | off), articulation-gain (0 < G <= 4; 1: off), camera-yaw, camera-pitch,
  * camera-distance, camera-fov; each is also a property in camelCase (`ddimSteps`, `cameraYaw`, …)
  * that reads and sets the attribute. Events (on the element): progress (with `fraction`, 0..1),
  * ready, backend, frame, step, status, live, error (`code`, `message`), end.
  */
 export interface FacePolicyElement extends FacePolicyProperties {}
 export class FacePolicyElement extends HTMLElement {
-  static observedAttributes = ['model', 'src', 'ddim-steps', 'steps', 'background', 'arkit', 'closure-guidance', ...Object.keys(CAMERA_ATTRIBUTES)];
+  static observedAttributes = ['model', 'src', 'ddim-steps', 'steps', 'background', 'arkit', 'closure-guidance', 'articulation-gain', ...Object.keys(CAMERA_ATTRIBUTES)];
 
   private readonly canvas: HTMLCanvasElement;
   private readonly status: HTMLElement;
@@ -103,6 +104,7 @@ export class FacePolicyElement extends HTMLElement {
       textures: this.getAttribute('textures') === 'plain' ? 'plain' : 'all',
       arkit: this.hasAttribute('arkit'),
       closureGuidance: this.closureGuidance,
+      articulationGain: this.articulationGain ?? undefined,
       camera,
     };
   }
@@ -116,10 +118,14 @@ export class FacePolicyElement extends HTMLElement {
       this.showStatus('error', `backend="${opts.backend}" is not one of auto, wasm, webgpu.`);
       opts.backend = 'auto';
     }
+    // A gain out of range is reported (an `error` event, shown) and the model's own gain plays.
+    const gain = opts.articulationGain;
+    if (gain !== undefined && articulationGainProblem(gain)) opts.articulationGain = undefined;
     this.face = new FacePlayer(this.canvas, opts, this.relay);
     this.addEventListener('progress', this.onProgress);
     this.addEventListener('ready', this.onReady);
     this.addEventListener('error', this.onError);
+    if (opts.articulationGain !== gain) this.guard(() => checkGain(gain));
     if (opts.model) void this.loadModel();
   }
 
@@ -146,6 +152,7 @@ export class FacePolicyElement extends HTMLElement {
     else if (name === 'background' && value) face.setBackground(value);
     else if (name === 'arkit') this.guard(() => face.setArkit(value !== null));
     else if (name === 'closure-guidance') face.closureGuidance = this.closureGuidance;
+    else if (name === 'articulation-gain') this.guard(() => { face.articulationGain = this.articulationGain ?? undefined; });
     else if (name in CAMERA_ATTRIBUTES) face.setCamera({ [CAMERA_ATTRIBUTES[name]]: value === null ? undefined : Number(value) });
   }
 

@@ -39,6 +39,13 @@ export interface FaceOptions {
    * without guidance (`FacePlayer.hasClosureGuidance` false) ignores it.
    */
   closureGuidance?: boolean;
+  /**
+   * Articulation gain G of a model that carries one (contract section 6b; default: the model's
+   * own, see `FacePlayer.hasArticulation`): the emitted frames' larger mouth motion is scaled by
+   * about G, small motion is left alone. 1 shows the model's frames as the loop made them; any
+   * finite number with 0 < G <= 4. A model without a gain ignores it.
+   */
+  articulationGain?: number;
   backend?: BackendPreference;
   /** WASM threads (0 = choose; more than 1 needs a cross-origin isolated page). */
   threads?: number;

@@ -3,7 +3,7 @@ import { checkAudioSize, checkSamples, decodeAudioFile, MAX_AUDIO_BYTES, MAX_AUD
 import { checkSampleRate, pcmToFloat32, type PcmChunk } from '../audio/pcm';
 import type { DecodedAudio } from '../audio/wav';
 import { FacePolicyError, toFacePolicyError, type FacePolicyErrorCode } from '../core/errors';
-import { supportedSteps, type Manifest } from '../core/manifest';
+import { articulationGainProblem, supportedSteps, type Manifest } from '../core/manifest';
 import type { BackendInfo, SelfTestResult } from '../core/protocol';
 import { createArkitSolver, solveArkitWeights, type ArkitSolver } from '../face/arkit-solve';
 import { FaceRenderer, type CameraOptions } from '../face/FaceRenderer';
@@ -83,6 +83,7 @@ export class FacePlayer extends EventTarget {
   /** `target` receives the events (the custom element); by default the player itself. */
   constructor(readonly canvas: HTMLCanvasElement, options: FaceOptions = {}, private readonly target?: EventTarget) {
     super();
+    if (options.articulationGain !== undefined) checkGain(options.articulationGain);
     this.options = { ...options };
     this.renderer = new FaceRenderer(canvas);
     if (options.background) this.setBackground(options.background);
@@ -161,9 +162,32 @@ export class FacePlayer extends EventTarget {
     return this.model?.manifest.closure !== undefined;
   }
 
+  /**
+   * The articulation gain for what plays now and what plays next (option `articulationGain`,
+   * default the model's own, 1 before a model is loaded or for a model without one); a change
+   * applies from the stream's next policy step. 1 shows the loop's frames unchanged. Refused
+   * (FacePolicyError `inference-failed`) unless a finite number with 0 < G <= 4. Setting
+   * undefined goes back to the model's. Kept as set on a model without a gain, where it does
+   * nothing (see `hasArticulation`).
+   */
+  get articulationGain(): number {
+    return this.options.articulationGain ?? this.model?.manifest.articulation?.gain ?? 1;
+  }
+
+  set articulationGain(gain: number | undefined) {
+    if (gain !== undefined) checkGain(gain);
+    this.options.articulationGain = gain;
+    if (this.session) this.client?.setArticulationGain(this.articulationGain, this.session.streamId);
+  }
+
+  /** The loaded model carries an articulation gain (contract section 6b); false until a model is loaded. */
+  get hasArticulation(): boolean {
+    return this.model?.manifest.articulation !== undefined;
+  }
+
   /** Starts a session (its worker stream) with this face's stream settings from its first step. */
   private startStream<T>(start: () => T): T {
-    return this.client!.withStreamSettings({ closureGuidance: this.closureGuidance }, start);
+    return this.client!.withStreamSettings({ closureGuidance: this.closureGuidance, articulationGain: this.options.articulationGain }, start);
   }
 
   /** Names of the weights in `FrameDetail.arkitWeights`. */
@@ -783,4 +807,10 @@ export class FacePlayer extends EventTarget {
     this.releaseModel();
     this.renderer.dispose();
   }
+}
+
+/** An articulation gain a page asked for, refused with a FacePolicyError unless 0 < G <= 4 and finite. */
+export function checkGain(gain: unknown): void {
+  const problem = articulationGainProblem(gain);
+  if (problem) throw new FacePolicyError('inference-failed', `${problem.replace(/^the/, 'The')}.`);
 }

@@ -40,6 +40,8 @@ type InitMessage = Extract<ToWorker, { type: 'init' }>;
 export interface StreamSettings {
   /** Closure guidance (contract section 6a); the worker's default is on for a model that has it. */
   closureGuidance?: boolean;
+  /** Articulation gain (contract section 6b, 0 < G <= 4, 1: off); the worker's default is the model's. */
+  articulationGain?: number;
 }
 
 /**
@@ -82,7 +84,7 @@ export class InferenceClient {
     // The graphs are kept (copies go to each worker), so a dead worker can be replaced.
     const init: InitMessage = {
       type: 'init', manifest: model.manifest, graphs: { ...model.graphs }, template: template.slice(),
-      closurePose: model.closurePose?.slice(),
+      closurePose: model.closurePose?.slice(), articulationWeights: model.articulationWeights?.slice(),
       backend: opts.backend ?? 'auto', threads: opts.threads ?? 0, wasmPaths: opts.wasmPaths,
       cores: navigator.hardwareConcurrency,
     };
@@ -108,6 +110,7 @@ export class InferenceClient {
     const graphs = Object.fromEntries(Object.entries(this.init.graphs).map(([k, b]) => [k, b.slice(0)])) as InitMessage['graphs'];
     worker.postMessage({
       ...this.init, graphs, template: this.init.template.slice(), closurePose: this.init.closurePose?.slice(),
+      articulationWeights: this.init.articulationWeights?.slice(),
     } satisfies ToWorker, Object.values(graphs));
     return ready.then((info) => {
       worker.onmessage = (e: MessageEvent<FromWorker>) => {
@@ -231,7 +234,9 @@ export class InferenceClient {
     this.send({ type: 'start', stream, ddimSteps, seed });
     // Sent right behind `start`, before any audio of the stream, so even its first step has them.
     const settings = this.startSettings;
-    if (settings?.closureGuidance !== undefined) this.send({ type: 'config', stream, closureGuidance: settings.closureGuidance });
+    if (settings?.closureGuidance !== undefined || settings?.articulationGain !== undefined) {
+      this.send({ type: 'config', stream, closureGuidance: settings.closureGuidance, articulationGain: settings.articulationGain });
+    }
     return stream;
   }
 
@@ -274,6 +279,11 @@ export class InferenceClient {
   /** Closure guidance on or off for one stream, or for every open stream (from its next step). */
   setClosureGuidance(on: boolean, stream?: number): void {
     this.send({ type: 'config', closureGuidance: on, stream });
+  }
+
+  /** The articulation gain of one stream, or of every open stream (from its next step). */
+  setArticulationGain(gain: number, stream?: number): void {
+    this.send({ type: 'config', articulationGain: gain, stream });
   }
 
   /** Runs the model's golden streaming case on the backend in use and reports the largest error. */

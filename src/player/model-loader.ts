@@ -1,5 +1,5 @@
 import { FacePolicyError } from '../core/errors';
-import { modelFiles, readClosurePose, validateManifest, type GraphName, type Manifest } from '../core/manifest';
+import { modelFiles, readArticulationWeights, readClosurePose, validateManifest, type GraphName, type Manifest } from '../core/manifest';
 import { cacheKey, ModelCache } from './model-cache';
 import { checkModelFolder, resolveModelFile } from './model-paths';
 import { verifySha256 } from './sha256';
@@ -29,6 +29,8 @@ export interface LoadedModel {
   template: ArrayBuffer;
   /** A guided model's sealed-lips pose (closure.bin: vertex_count x [x, y, z, weight]). */
   closurePose?: Float32Array;
+  /** The articulation weights of a model with a gain (articulation.bin: one float32 per vertex). */
+  articulationWeights?: Float32Array;
   /** Where the files came from (absent for a model built by other means than loadModel). */
   cache?: CacheReport;
 }
@@ -83,7 +85,8 @@ export interface LoadOptions {
 
 /**
  * Fetches a model folder: the manifest (always from the server), then every graph and the
- * template (and a guided model's closure.onnx and closure.bin), from Cache Storage when a copy with the manifest's sha256 is there, else from the
+ * template (and a guided model's closure.onnx and closure.bin, and a gained model's
+ * articulation.bin), from Cache Storage when a copy with the manifest's sha256 is there, else from the
  * network; every file is checked against the manifest's sha256 before anything uses it, a
  * cached one too. Every download is capped in size (before it is buffered), watched for stalls
  * and timed out, and retried when the network failed it; the first file that fails stops the
@@ -170,7 +173,14 @@ export async function loadModel(
   const graphs = Object.fromEntries(needed.filter((f) => f.graph).map((f) => [f.key, byKey.get(f.key)])) as LoadedModel['graphs'];
   const pose = byKey.get('closure_pose');
   const closurePose = pose ? readClosurePose(manifest, pose, urls[needed.findIndex((f) => f.key === 'closure_pose')]) : undefined;
-  return { baseUrl: base, manifest, graphs, template: byKey.get('template')!, ...(closurePose ? { closurePose } : {}), cache: report };
+  const gainWeights = byKey.get('articulation_weights');
+  const articulationWeights = gainWeights
+    ? readArticulationWeights(gainWeights, manifest.vertex_count, urls[needed.findIndex((f) => f.key === 'articulation_weights')])
+    : undefined;
+  return {
+    baseUrl: base, manifest, graphs, template: byKey.get('template')!, ...(closurePose ? { closurePose } : {}),
+    ...(articulationWeights ? { articulationWeights } : {}), cache: report,
+  };
 }
 
 const mb = (n: number) => `${(n / 1e6).toFixed(1)} MB`;

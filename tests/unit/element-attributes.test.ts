@@ -21,7 +21,7 @@ describe('<face-policy> attributes as properties', () => {
       expect(Object.getOwnPropertyDescriptor(FakeElement.prototype, prop)?.set).toBeTypeOf('function');
     }
     expect(Object.keys(ELEMENT_ATTRIBUTES).sort()).toEqual([
-      'allow-cross-origin', 'arkit', 'assets', 'autoplay', 'backend', 'background', 'camera-distance', 'camera-fov',
+      'allow-cross-origin', 'arkit', 'articulation-gain', 'assets', 'autoplay', 'backend', 'background', 'camera-distance', 'camera-fov',
       'camera-pitch', 'camera-yaw', 'closure-guidance', 'ddim-steps', 'model', 'src', 'steps', 'textures', 'threads',
     ]);
   });
@@ -69,6 +69,19 @@ describe('<face-policy> attributes as properties', () => {
     el.cameraPitch = 3;
     el.cameraPitch = null;
     expect(el.hasAttribute('camera-pitch')).toBe(false);
+  });
+
+  it('articulationGain is articulation-gain: a number, null (the model\'s gain) when absent or not a number', () => {
+    const el = new FakeElement();
+    expect(el.articulationGain).toBeNull();
+    el.articulationGain = 1;
+    expect(el.getAttribute('articulation-gain')).toBe('1');
+    el.setAttribute('articulation-gain', '1.75');
+    expect(el.articulationGain).toBe(1.75);
+    el.setAttribute('articulation-gain', 'strong');
+    expect(el.articulationGain).toBeNull();
+    el.articulationGain = null;
+    expect(el.hasAttribute('articulation-gain')).toBe(false);
   });
 
   it('enumerations: backend and textures fall back to their defaults', () => {

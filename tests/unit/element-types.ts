@@ -20,6 +20,10 @@ export function properties(): void {
   el.closureGuidance = false;
   const guided: boolean = el.closureGuidance;
   void guided;
+  el.articulationGain = 1.5;
+  el.articulationGain = null;
+  const gain: number | null = el.articulationGain;
+  void gain;
   const steps: number | null = el.ddimSteps;
   const yaw: number | null = el.cameraYaw;
   void [steps, yaw];
@@ -31,6 +35,8 @@ export function properties(): void {
   el.arkit = 'yes';
   // @ts-expect-error a boolean property, though its attribute holds "on" or "off"
   el.closureGuidance = 'off';
+  // @ts-expect-error a number property
+  el.articulationGain = '1.5';
   const made: FacePolicyElement = document.createElement('face-policy');
   void made;
 }
@@ -70,7 +76,7 @@ export function describeCode(code: FacePolicyErrorCode): string {
 }
 
 /** Markup attributes as a framework writes them (JSX, Vue templates). */
-export const markup: FacePolicyAttributes = { model: '/models/default/', 'ddim-steps': 2, steps: '2', autoplay: true, arkit: '', backend: 'wasm', 'camera-yaw': 10, 'closure-guidance': 'off' };
+export const markup: FacePolicyAttributes = { model: '/models/default/', 'ddim-steps': 2, steps: '2', autoplay: true, arkit: '', backend: 'wasm', 'camera-yaw': 10, 'closure-guidance': 'off', 'articulation-gain': 1.5 };
 // @ts-expect-error not a textures value
 export const badMarkup: FacePolicyAttributes = { textures: 'ktx2' };
 // @ts-expect-error closure-guidance is "on" or "off"
@@ -80,5 +86,6 @@ export const checks = [
   assert<Equal<FacePolicyElement['ddimSteps'], number | null>>(),
   assert<Equal<FacePolicyElement['backend'], 'auto' | 'wasm' | 'webgpu'>>(),
   assert<Equal<FacePolicyElement['closureGuidance'], boolean>>(),
+  assert<Equal<FacePolicyElement['articulationGain'], number | null>>(),
   assert<Equal<HTMLElementTagNameMap['face-policy'], FacePolicyElement>>(),
 ];

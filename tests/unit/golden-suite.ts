@@ -2,7 +2,7 @@ import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import * as ort from 'onnxruntime-web';
 import { afterAll, beforeAll, describe, expect, it } from 'vitest';
-import { readClosurePose, validateManifest, type Manifest } from '../../src/core/manifest';
+import { readArticulationWeights, readClosurePose, validateManifest, type Manifest } from '../../src/core/manifest';
 import { AudioStream, PolicyStream, type StepRecord } from '../../src/core/policy';
 import { OrtGraphs, type GraphBuffers } from '../../workers/ort-graphs';
 import { loadGolden, maxAbs, readBuffer } from './golden';
@@ -19,6 +19,8 @@ export interface GoldenModel {
   golden: ReturnType<typeof loadGolden>;
   /** closure.bin of a guided model (contract section 6a). */
   closurePose?: Float32Array;
+  /** articulation.bin of a model with a gain (contract section 6b). */
+  articulationWeights?: Float32Array;
 }
 
 export async function openGoldenModel(dir: string): Promise<GoldenModel> {
@@ -31,17 +33,19 @@ export async function openGoldenModel(dir: string): Promise<GoldenModel> {
   };
   const poseFile = manifest.closure?.pose.file;
   const closurePose = poseFile ? readClosurePose(manifest, readBuffer(resolve(dir, poseFile)), resolve(dir, poseFile)) : undefined;
+  const weightsFile = manifest.articulation?.weights.file;
+  const articulationWeights = weightsFile ? readArticulationWeights(readBuffer(resolve(dir, weightsFile)), manifest.vertex_count, resolve(dir, weightsFile)) : undefined;
   const graphs = await OrtGraphs.create(ort, manifest, buffers, 'wasm');
-  return { dir, manifest, graphs, golden: loadGolden(dir), closurePose };
+  return { dir, manifest, graphs, golden: loadGolden(dir), closurePose, articulationWeights };
 }
 
 /** The golden stream's template (x^0) and a loop set up as the Python reference ran it. */
 export function goldenLoop(model: GoldenModel): PolicyStream {
-  const { manifest, graphs, golden, closurePose } = model;
+  const { manifest, graphs, golden, closurePose, articulationWeights } = model;
   const s = golden.index.stream;
   const template = golden.f32(s.steps[0].states as string).slice(0, manifest.vertex_count * 3);
   const noises = s.steps.map((st) => golden.f32(st.noise as string));
-  const loop = new PolicyStream(manifest, template, graphs, (k) => noises[k], { closurePose });
+  const loop = new PolicyStream(manifest, template, graphs, (k) => noises[k], { closurePose, articulationWeights });
   loop.ddimSteps = s.ddim_steps;
   loop.initialNoiseScale = s.noise_scale ?? 1;
   return loop;
@@ -50,7 +54,8 @@ export function goldenLoop(model: GoldenModel): PolicyStream {
 /**
  * The golden checks of one model folder (contract section 7): every graph case (the closure
  * detector's too, when the model has one), the template, and the streaming loop step by step
- * against the Python reference's run (guided, for a guided model). `folder` is read when the
+ * against the Python reference's run (guided, for a guided model; its frames gained and its
+ * states not, for a model with an articulation gain). `folder` is read when the
  * suite starts, so a folder made by an earlier beforeAll works.
  */
 export function describeGoldenModel(title: string, folder: () => string): void {
@@ -95,6 +100,7 @@ export function describeGoldenModel(title: string, folder: () => string): void {
       const audio = golden.f32(s.audio);
       const loop = goldenLoop(model);
       expect(loop.closureGuidance).toBe(manifest.closure !== undefined);
+      expect(loop.articulationGain).toBe(manifest.articulation?.gain ?? 1);
       const template = golden.f32(s.steps[0].states as string).slice(0, manifest.vertex_count * 3);
       const input = new AudioStream();
       input.append(audio);

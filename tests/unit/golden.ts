@@ -45,28 +45,30 @@ export function shippedManifest(modelDir = MODEL_DIR): RawManifest {
 }
 
 /**
- * A copy of `m` without closure guidance (contract section 6a): no `graphs.closure`, no `closure`
- * block, no hashes for their files. An unguided model of the same schema version; `m` itself is
+ * A copy of `m` without closure guidance (contract section 6a) and without an articulation gain
+ * (section 6b): no `graphs.closure`, no `closure` or `articulation` block, no hashes for their
+ * files. A plain model (the loop of section 6 alone) of the same schema version; `m` itself is
  * left alone. Tests of the plain loop use it so that they hold whether or not the shipped model
- * is guided.
+ * is guided or gained.
  */
 export function withoutGuidance<M extends Manifest>(m: M): M {
   const out = structuredClone(m);
-  const files = [out.graphs.closure?.file, out.closure?.pose.file];
+  const files = [out.graphs.closure?.file, out.closure?.pose.file, out.articulation?.weights.file];
   delete out.graphs.closure;
   delete out.closure;
+  delete out.articulation;
   for (const f of files) if (f !== undefined) delete out.files[f];
   return out;
 }
 
 /**
- * A copy of `m` (any schema version) converted to `version`, without closure guidance: schema 1
- * names the step count `scheduler.default_steps` and has no `windows.lookahead_samples`; schemas 2
- * and 3 name it `ddim_steps` and carry the look-ahead (contract section 2). Tests of the older
- * readers build their manifests with this, so that they read a real manifest of that version
- * whichever one the shipped model has.
+ * A copy of `m` (any schema version) converted to `version`, without closure guidance or a gain:
+ * schema 1 names the step count `scheduler.default_steps` and has no `windows.lookahead_samples`;
+ * schemas 2 to 4 name it `ddim_steps` and carry the look-ahead (contract section 2). Tests of the
+ * older readers build their manifests with this, so that they read a real manifest of that
+ * version whichever one the shipped model has.
  */
-export function asSchema(m: Manifest, version: 1 | 2 | 3): RawManifest {
+export function asSchema(m: Manifest, version: 1 | 2 | 3 | 4): RawManifest {
   const out = withoutGuidance(m) as RawManifest;
   const steps = out.scheduler.ddim_steps ?? out.scheduler.default_steps;
   delete (out.scheduler as Partial<RawManifest['scheduler']>).ddim_steps;

@@ -1,7 +1,7 @@
 import { describe, expect, it } from 'vitest';
 import { FacePolicyError } from '../../src/core/errors';
 import { loadModel, sha256Hex } from '../../src/player/model-loader';
-import { modelFiles, modelGraphNames, supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
+import { modelFiles, modelGraphNames, readArticulationWeights, supportedSteps, validateManifest, type Manifest } from '../../src/core/manifest';
 import { asSchema, folderFetch, MODEL_DIR, shippedManifest as raw, withoutGuidance } from './golden';
 
 function problem(mutate: (m: Manifest) => void): FacePolicyError {
@@ -23,9 +23,9 @@ describe('manifest validation', () => {
   });
 
   it('refuses another schema version with advice', () => {
-    const e = problem((m) => { m.schema_version = 4; });
+    const e = problem((m) => { m.schema_version = 5; });
     expect(e.code).toBe('manifest-invalid');
-    expect(e.message).toMatch(/schema_version 4, but this app reads versions 1, 2 and 3\. Re-export/);
+    expect(e.message).toMatch(/schema_version 5, but this app reads versions 1, 2, 3 and 4\. Re-export/);
   });
 
   it('reads version 1 with version 2\'s names: ddim_steps from default_steps, the look-ahead computed', () => {
@@ -144,6 +144,114 @@ describe('closure guidance in the manifest (schema 3)', () => {
   });
 });
 
+/**
+ * The default model's manifest as schema 4 with an articulation gain (contract section 6b) and
+ * without closure guidance: a weights file whose hash is `hash` (a placeholder unless a test
+ * serves the file).
+ */
+function gained(hash = 'c'.repeat(64)): Manifest {
+  const m = asSchema(raw(), 4);
+  m.articulation = { gain: 1.5, dead_zone: 0.0003, weights: { file: 'articulation.bin', dtype: 'float32', shape: [m.vertex_count] }, method: 'test' };
+  m.files['articulation.bin'] = hash;
+  return m;
+}
+
+function gainedProblem(mutate: (m: Manifest) => void): FacePolicyError {
+  return problem((m) => { Object.assign(m, gained()); mutate(m); });
+}
+
+describe('the articulation gain in the manifest (schema 4)', () => {
+  it('accepts a manifest with a gain and lists articulation.bin among the files to load', () => {
+    const m = validateManifest(gained(), 'manifest.json');
+    expect(m.articulation).toMatchObject({ gain: 1.5, dead_zone: 0.0003, weights: { shape: [m.vertex_count] } });
+    const files = modelFiles(m);
+    expect(files.map((f) => f.file)).toEqual(['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', m.template.file, 'articulation.bin']);
+    expect(files.find((f) => f.file === 'articulation.bin')).toMatchObject({ key: 'articulation_weights', field: 'articulation.weights.file', graph: false, sha256: 'c'.repeat(64) });
+    // With closure guidance too: both blocks' files.
+    const both = guided();
+    Object.assign(both, { schema_version: 4, articulation: gained().articulation });
+    both.files['articulation.bin'] = 'c'.repeat(64);
+    expect(modelFiles(validateManifest(both, 'manifest.json')).map((f) => f.file)).toEqual(
+      ['audio_encoder.onnx', 'perception.onnx', 'denoiser.onnx', 'closure.onnx', m.template.file, 'closure.bin', 'articulation.bin']);
+    // Schema 4 without the block: no gain.
+    expect(validateManifest(asSchema(raw(), 4), 'manifest.json').articulation).toBeUndefined();
+  });
+
+  it('emits a schema-3 manifest\'s frames ungained, whatever articulation fields it carries', () => {
+    const m = gained();
+    m.schema_version = 3;
+    const read = validateManifest(m, 'manifest.json');
+    expect(read.articulation).toBeUndefined();
+    expect(modelFiles(read).map((f) => f.file)).not.toContain('articulation.bin');
+    // Even a broken block: it is not read at all.
+    const broken = gained();
+    Object.assign(broken, { schema_version: 3, articulation: { gain: 'big' } });
+    expect(validateManifest(broken, 'manifest.json').articulation).toBeUndefined();
+  });
+
+  const V = raw().vertex_count;
+  type Loose = { articulation: Record<string, unknown> & { weights: Record<string, unknown> } };
+  const loose = (m: Manifest) => m as unknown as Loose;
+  it.each([
+    ['a block that is not an object', (m: Manifest) => { (m as { articulation: unknown }).articulation = 1.5; }, /articulation must be an object \{gain, dead_zone, weights\} \(got 1.5\)/],
+    ['a gain of 0', (m: Manifest) => { m.articulation!.gain = 0; }, /articulation.gain must be a finite number with 0 < gain <= 4 \(got 0\)/],
+    ['a negative gain', (m: Manifest) => { m.articulation!.gain = -1; }, /articulation.gain must be a finite number with 0 < gain <= 4 \(got -1\)/],
+    ['a gain above 4', (m: Manifest) => { m.articulation!.gain = 4.5; }, /articulation.gain must be a finite number with 0 < gain <= 4 \(got 4.5\)/],
+    ['a gain that is not a number', (m: Manifest) => { loose(m).articulation.gain = '1.5'; }, /articulation.gain must be a finite number with 0 < gain <= 4 \(got "1.5"\)/],
+    ['a missing gain', (m: Manifest) => { delete loose(m).articulation.gain; }, /articulation.gain must be a finite number/],
+    ['a negative dead zone', (m: Manifest) => { m.articulation!.dead_zone = -0.001; }, /articulation.dead_zone must be a finite number >= 0, in metres \(got -0.001\)/],
+    ['a dead zone that is not a number', (m: Manifest) => { loose(m).articulation.dead_zone = null; }, /articulation.dead_zone must be a finite number >= 0, in metres \(got null\)/],
+    ['weights that are not an object', (m: Manifest) => { (loose(m).articulation as Record<string, unknown>).weights = 'articulation.bin'; }, /articulation.weights must be \{file, dtype, shape\} \(got "articulation.bin"\)/],
+    ['weights without a file', (m: Manifest) => { delete loose(m).articulation.weights.file; }, /articulation.weights.file must name a file \(got undefined\)/],
+    ['float16 weights', (m: Manifest) => { loose(m).articulation.weights.dtype = 'float16'; }, /articulation.weights.dtype is "float16", expected "float32"/],
+    ['weights for another mesh', (m: Manifest) => { m.articulation!.weights.shape = [V - 1]; }, new RegExp(`articulation.weights.shape is \\[${V - 1}\\], expected \\[${V}\\] \\(one weight per vertex\\)`)],
+    ['weights of another shape', (m: Manifest) => { loose(m).articulation.weights.shape = [V, 1]; }, new RegExp(`articulation.weights.shape is \\[${V},1\\], expected \\[${V}\\]`)],
+    ['a weights file outside the folder', (m: Manifest) => { m.articulation!.weights.file = '../articulation.bin'; }, /articulation.weights.file is "..\/articulation.bin", which/],
+    ['a weights file without a hash', (m: Manifest) => { delete m.files['articulation.bin']; }, /files has no sha256 for articulation.bin/],
+  ])('refuses %s', (_name, mutate, message) => {
+    const e = gainedProblem(mutate);
+    expect(e.code).toBe('manifest-invalid');
+    expect(e.message).toMatch(message);
+    expect(e.message).toContain('models/x/manifest.json');
+  });
+
+  it('accepts the ends of the ranges: a gain of 4, a gain below 1, no dead zone', () => {
+    for (const [gain, dead_zone] of [[4, 0], [0.5, 0.002], [1, 0]]) {
+      const m = gained();
+      Object.assign(m.articulation!, { gain, dead_zone });
+      expect(validateManifest(m, 'manifest.json').articulation).toMatchObject({ gain, dead_zone });
+    }
+  });
+});
+
+describe('readArticulationWeights', () => {
+  const V = raw().vertex_count;
+  const bytes = (w: Float32Array) => w.buffer.slice(w.byteOffset, w.byteOffset + w.byteLength) as ArrayBuffer;
+  const ramp = () => Float32Array.from({ length: V }, (_, i) => (i % 11) / 10);
+
+  it('reads one weight per vertex, a copy of the bytes', () => {
+    const w = ramp(), buf = bytes(w);
+    const read = readArticulationWeights(buf, V, 'models/x/articulation.bin');
+    expect(Array.from(read)).toEqual(Array.from(w));
+    expect(read.buffer).not.toBe(buf);
+  });
+
+  it('refuses a file of the wrong size, naming it and the size it needs', () => {
+    expect(() => readArticulationWeights(bytes(ramp()).slice(0, 4 * V - 4), V, 'models/x/articulation.bin'))
+      .toThrow(new RegExp(`models/x/articulation\\.bin is ${4 * V - 4} bytes, but articulation.weights needs ${4 * V} \\(${V} vertices x 1 float32 weight\\)\\. Re-export the model\\.`));
+  });
+
+  it.each([[Number.NaN, 'NaN'], [Number.POSITIVE_INFINITY, 'Infinity'], [-0.25, '-0.25'], [1.5, '1.5']])('refuses a weight of %s, naming the vertex', (bad, shown) => {
+    const w = ramp();
+    w[17] = bad;
+    let err: unknown;
+    try { readArticulationWeights(bytes(w), V, 'models/x/articulation.bin'); } catch (e) { err = e; }
+    expect(err).toBeInstanceOf(FacePolicyError);
+    expect((err as FacePolicyError).code).toBe('model-load-failed');
+    expect((err as FacePolicyError).message).toBe(`models/x/articulation.bin: vertex 17 has the articulation weight ${shown}, which is not a number in [0, 1]. Re-export the model.`);
+  });
+});
+
 describe('model loading', () => {
   it('loads every file and checks its sha256', async () => {
     const progress: number[] = [];
@@ -206,6 +314,31 @@ describe('model loading', () => {
     bad[4 * 10 + 3] = 1.5;
     const err = await loadModel('http://localhost/models/default/', undefined, await guidedFetch(new Uint8Array(bad.buffer)), { cache: false }).catch((e) => e);
     expect(err.message).toMatch(/closure\.bin: vertex 10 has a non-finite position or a weight outside \[0, 1\]/);
+  });
+
+  /** The default folder served as a model with a gain: its manifest with the block, and articulation.bin. */
+  async function gainedFetch(weights: Uint8Array, corrupt?: string): Promise<typeof fetch> {
+    const bytes = weights.buffer.slice(weights.byteOffset, weights.byteOffset + weights.byteLength) as ArrayBuffer;
+    const m = gained(await sha256Hex(bytes));
+    return folderFetch(MODEL_DIR, { corrupt, override: { 'manifest.json': new TextEncoder().encode(JSON.stringify(m)), 'articulation.bin': weights } });
+  }
+  const weightsPattern = () => new Uint8Array(Float32Array.from({ length: V }, (_, i) => (i % 9) / 8).buffer);
+
+  it('loads the articulation weights of a model with a gain, hash-checked', async () => {
+    const weights = weightsPattern();
+    const model = await loadModel('http://localhost/models/default/', undefined, await gainedFetch(weights), { cache: false });
+    expect(model.manifest.articulation!.gain).toBe(1.5);
+    expect(Array.from(model.articulationWeights!)).toEqual(Array.from(new Float32Array(weights.buffer)));
+    expect(model.cache!.fromNetwork).toContain('articulation.bin');
+  });
+
+  it('refuses articulation.bin when it does not match its hash, or is of the wrong size', async () => {
+    const corrupt = await loadModel('http://localhost/models/default/', undefined, await gainedFetch(weightsPattern(), 'articulation.bin'), { cache: false }).catch((e) => e);
+    expect(corrupt.code).toBe('hash-mismatch');
+    expect(corrupt.message).toMatch(/articulation\.bin failed its integrity check/);
+    const short = await loadModel('http://localhost/models/default/', undefined, await gainedFetch(weightsPattern().slice(0, 4 * V - 8)), { cache: false }).catch((e) => e);
+    expect(short.code).toBe('model-load-failed');
+    expect(short.message).toMatch(new RegExp(`models/default/articulation\\.bin is ${4 * V - 8} bytes, but articulation.weights needs ${4 * V}`));
   });
 
   it('says which file is missing', async () => {

@@ -2,7 +2,7 @@ import { describe, expect, it } from 'vitest';
 import { accumulate, accumulateInto, maxScaledNorm } from '../../src/core/actions';
 import { ddimStep } from '../../src/core/ddim';
 import { validateManifest, type Manifest } from '../../src/core/manifest';
-import { gaussianNoise, PolicyStream, type PolicyGraphs, type StepRecord } from '../../src/core/policy';
+import { articulateFrames, gaussianNoise, PolicyStream, type PolicyGraphs, type StepRecord } from '../../src/core/policy';
 import { maxAbs, shippedManifest, withoutGuidance } from './golden';
 
 // The policy step reuses its buffers (sample, history, noise) from step to step; these tests hold
@@ -156,6 +156,127 @@ describe('PolicyStream with closure guidance', () => {
   it('says so when the graphs have no closure detector', async () => {
     const loop = new PolicyStream(m, template, echoGraphs(m), gaussianNoise(5), { closurePose: pose });
     await expect(loop.step(audio(0, loop.audioWindow))).rejects.toThrow(/the graphs have no closure detector/);
+  });
+});
+
+/** The manifest as a gained model's (contract section 6b): an articulation block. */
+function gainedManifest(m: Manifest, gain = 1.5, deadZone = 2e-4): Manifest {
+  return { ...m, articulation: { gain, dead_zone: deadZone, weights: { file: 'articulation.bin', dtype: 'float32', shape: [m.vertex_count] } } };
+}
+
+/** Weights 0, fractional and 1 across the mesh. */
+const gainWeights = Float32Array.from({ length: base.vertex_count }, (_, v) => (v % 5) / 4);
+
+describe('PolicyStream with an articulation gain', () => {
+  const plainManifest = withWindows(10, 3);
+  const m = gainedManifest(plainManifest);
+  const stream = (gain?: number) => {
+    const loop = new PolicyStream(m, template, echoGraphs(m), gaussianNoise(5), { articulationWeights: gainWeights });
+    loop.ddimSteps = 2;
+    if (gain !== undefined) loop.articulationGain = gain;
+    return loop;
+  };
+  const steps = async (loop: PolicyStream, n: number) => {
+    const records: StepRecord[] = [];
+    const frames: Float32Array[] = [];
+    for (let k = 0; k < n; k++) frames.push(await loop.step(audio(k, loop.audioWindow), (r) => records.push(r)));
+    return { frames, records };
+  };
+
+  it('has the model\'s gain by default; a model without one stays at 1', () => {
+    const loop = stream();
+    expect([loop.hasArticulation, loop.articulationGain]).toEqual([true, 1.5]);
+    const plain = new PolicyStream(plainManifest, template, echoGraphs(plainManifest));
+    expect([plain.hasArticulation, plain.articulationGain]).toEqual([false, 1]);
+    plain.articulationGain = 2;
+    expect(plain.articulationGain).toBe(1);
+  });
+
+  it('at gain 1, draws exactly the frames of the same model without a gain', async () => {
+    const plain = await run(plainManifest, 4, false);
+    const { frames } = await steps(stream(1), 4);
+    for (let k = 0; k < 4; k++) expect(Array.from(frames[k])).toEqual(Array.from(plain[k]));
+  });
+
+  it('emits the gained frames, and its history keeps the loop\'s frames: the steps after are those of gain 1, gained', async () => {
+    const off = await steps(stream(1), 4);
+    const on = await steps(stream(), 4);
+    for (let k = 0; k < 4; k++) {
+      // The same history, step after step: the gain never reaches what the policy observes.
+      expect(Array.from(on.records[k].states), `step ${k} states`).toEqual(Array.from(off.records[k].states));
+      const expected = off.frames[k].slice();
+      articulateFrames(expected, template, gainWeights, 1.5, 2e-4);
+      expect(Array.from(on.frames[k]), `step ${k} frames`).toEqual(Array.from(expected));
+      expect(on.records[k].frames).toBe(on.frames[k]);
+      expect(maxAbs(on.frames[k], off.frames[k]), `step ${k} moved`).toBeGreaterThan(1e-5);
+    }
+    // The newest state of the next step is the last frame before the gain, not the one emitted.
+    const newest = on.records[1].states.subarray((m.windows.n_obs - 1) * V3);
+    expect(Array.from(newest)).toEqual(Array.from(off.frames[0].subarray((m.windows.n_act - 1) * V3)));
+  });
+
+  it('changed between steps, applies from the next step and leaves the history alone', async () => {
+    const loop = stream();
+    const off = await steps(stream(1), 3);
+    const first = await loop.step(audio(0, loop.audioWindow));
+    loop.articulationGain = 1;
+    const second = await loop.step(audio(1, loop.audioWindow));
+    loop.articulationGain = 3;
+    const third = await loop.step(audio(2, loop.audioWindow));
+    expect(maxAbs(first, off.frames[0])).toBeGreaterThan(1e-5);
+    expect(Array.from(second)).toEqual(Array.from(off.frames[1]));
+    const expected = off.frames[2].slice();
+    articulateFrames(expected, template, gainWeights, 3, 2e-4);
+    expect(Array.from(third)).toEqual(Array.from(expected));
+  });
+
+  it('refuses a model with a gain without its weights, weights without a gain, weights of the wrong size, and a gain out of range', () => {
+    expect(() => new PolicyStream(m, template, echoGraphs(m))).toThrow(/has an articulation gain \(manifest articulation\): pass its weights \(articulation.bin\) as options.articulationWeights/);
+    expect(() => new PolicyStream(plainManifest, template, echoGraphs(plainManifest), undefined, { articulationWeights: gainWeights })).toThrow(/the manifest has no articulation gain/);
+    expect(() => new PolicyStream(m, template, echoGraphs(m), undefined, { articulationWeights: gainWeights.subarray(1) })).toThrow(/the articulation weights have \d+ values, the manifest's \d+ vertices need one each/);
+    const loop = stream();
+    for (const bad of [0, -1, 4.01, Number.NaN, Number.POSITIVE_INFINITY]) {
+      expect(() => { loop.articulationGain = bad; }, String(bad)).toThrow(/the articulation gain must be a finite number with 0 < gain <= 4 \(1: off\)/);
+    }
+    expect(loop.articulationGain).toBe(1.5);
+  });
+});
+
+describe('articulateFrames', () => {
+  const V = 4;
+  const tpl = Float32Array.from([0, 0, 0, 0.01, 0.02, -0.03, 0.05, 0, 0, -0.02, 0.01, 0.04]);
+  const w = Float32Array.from([1, 0.5, 0, 1]);
+
+  it('scales displacements beyond the dead zone by (G - 1) w (1 - d0 / |d|) and leaves the rest alone', () => {
+    const d0 = 1e-3;
+    // Vertex 0: 2 mm along x (beyond d0); 1: 3 mm along y, half weight; 2: weight 0; 3: 0.5 mm (inside d0).
+    const frames = Float32Array.from([0.002, 0, 0, 0.01, 0.023, -0.03, 0.06, 0.01, 0, -0.0205, 0.01, 0.04]);
+    const out = frames.slice();
+    articulateFrames(out, tpl, w, 2, d0);
+    const f = Math.fround;
+    const x = frames[0]; // float32(0.002)
+    expect(out[0]).toBe(f(x + 1 * (1 - d0 / x) * x)); // 3 mm: 1 mm of the 2 is beyond d0 and doubled
+    expect(out[0]).toBeCloseTo(0.003, 9);
+    expect(out[4]).toBe(f(frames[4] + 0.5 * (1 - d0 / (frames[4] - tpl[4])) * (frames[4] - tpl[4])));
+    expect(Array.from(out.subarray(6, 9))).toEqual(Array.from(frames.subarray(6, 9))); // weight 0
+    expect(Array.from(out.subarray(9, 12))).toEqual(Array.from(frames.subarray(9, 12))); // inside the dead zone
+    // A gain below 1 draws the motion in toward the template instead.
+    const less = frames.slice();
+    articulateFrames(less, tpl, w, 0.5, d0);
+    expect(less[0]).toBeLessThan(frames[0]);
+    expect(less[0]).toBeGreaterThan(d0);
+  });
+
+  it('works frame by frame and refuses weights of another mesh or partial frames', () => {
+    const one = Float32Array.from({ length: 3 * V }, (_, i) => tpl[i] + 0.004 * Math.sin(i + 1));
+    const two = new Float32Array(6 * V);
+    two.set(one);
+    two.set(one, 3 * V);
+    articulateFrames(one, tpl, w, 1.7, 5e-4);
+    articulateFrames(two, tpl, w, 1.7, 5e-4);
+    expect(Array.from(two)).toEqual([...one, ...one]);
+    expect(() => articulateFrames(two, tpl, w.subarray(1), 1.7, 5e-4)).toThrow(/the template has 4 vertices, the weights 3/);
+    expect(() => articulateFrames(two.subarray(1), tpl, w, 1.7, 5e-4)).toThrow(/not whole frames of 4 vertices/);
   });
 });
 
