@@ -13,6 +13,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("facepolicy.training.train", "train a 3DFacePolicy model"),
     "eval": ("facepolicy.evaluate.evaluate", "evaluate a checkpoint or exported model on a test split"),
     "export": ("facepolicy.contract.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
+    "articulate": ("facepolicy.contract.articulate", "give an exported model an articulation gain: the mouth's large motions scaled up on the emitted frames"),
     "closure-probe": ("facepolicy.training.closure_probe", "give an exported model closure guidance: a probe on its audio features learns where the lips seal (/p b m/)"),
     "animate": ("facepolicy.contract.animate", "animate an audio file with an exported model"),
     "realvoice": ("facepolicy.evaluate.real_voice", "check lip sync on real recorded voices (words, or a corpus's held-out speakers per language): closures, opening, rest"),

@@ -6,15 +6,9 @@ import pytest
 from facepolicy.animation import SpeakerStyle, UpperFaceModel, animate, viseme_segments
 from facepolicy.animation.coarticulation import blend, frame_times, viseme_track
 from facepolicy.animation.visemes import VISEME_CLASSES, VISEME_ID
-from facepolicy.template import build_template, default_glb
 from facepolicy.template.arkit import ARKIT_INDEX
 
 SR, FPS = 16000, 30.0
-
-
-@pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    return build_template(default_glb(), tmp_path_factory.mktemp("tpl"))
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 from facepolicy.animation.visemes import VISEME_ID  # noqa: E402
 from facepolicy.contract.closure import POSE_FILE, ClosureRange, guide_frames, sealed_lips_pose  # noqa: E402
 from facepolicy.contract.export import export_model  # noqa: E402
-from facepolicy.contract.manifest import ManifestError, read_manifest, sha256_file  # noqa: E402
+from facepolicy.contract.manifest import SCHEMA_VERSION, ManifestError, read_manifest, sha256_file  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime, TorchRuntime  # noqa: E402
 from facepolicy.contract.stream import run_stream  # noqa: E402
 from facepolicy.evaluate.metrics import mouth_opening, mouth_vertices  # noqa: E402
@@ -22,13 +22,6 @@ from facepolicy.model.face_policy import FacePolicy  # noqa: E402
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
 RANGE = ClosureRange(0.3, 0.8)
-
-
-@pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    from facepolicy.template import build_template, default_glb
-
-    return build_template(default_glb(), tmp_path_factory.mktemp("template"))
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +49,7 @@ def golden(folder):
 def test_the_export_carries_the_detector_and_the_pose(guided):
     _, folder = guided
     m = read_manifest(folder)
-    assert m["schema_version"] == 3
+    assert m["schema_version"] == SCHEMA_VERSION
     assert m["closure"]["from"] == RANGE.lo and m["closure"]["to"] == RANGE.hi
     assert m["graphs"]["closure"]["outputs"][0]["name"] == "closure"
     assert {"closure.onnx", POSE_FILE} <= set(m["files"])

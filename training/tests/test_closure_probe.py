@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("torch")
 
 from facepolicy.cli import main  # noqa: E402
-from facepolicy.contract.manifest import read_manifest  # noqa: E402
+from facepolicy.contract.manifest import SCHEMA_VERSION, read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
 from facepolicy.contract.stream import run_stream  # noqa: E402
 from test_realvoice_continuous import MODEL, write_corpus  # noqa: E402
@@ -55,7 +55,7 @@ def probed(tmp_path_factory):
 def test_the_model_gains_guidance_and_keeps_its_graphs(probed):
     out, _, before, source = probed
     src, m = read_manifest(source), read_manifest(out)
-    assert "closure" not in src and m["schema_version"] == 3
+    assert "closure" not in src and m["schema_version"] == SCHEMA_VERSION
     assert m["closure"]["from"] == 0.3 and m["closure"]["to"] == 0.7 and "probe" in m["closure"]["method"]
     for g in ("audio_encoder", "perception", "denoiser"):
         assert m["files"][m["graphs"][g]["file"]] == src["files"][src["graphs"][g]["file"]]
@@ -65,9 +65,8 @@ def test_the_model_gains_guidance_and_keeps_its_graphs(probed):
 
 
 def test_a_schema_1_manifest_is_upgraded():
-    from facepolicy.contract.closure import ClosureRange
-    from facepolicy.contract.manifest import Contract
-    from facepolicy.training.closure_probe import upgrade_manifest
+    from facepolicy.contract.manifest import SCHEMA_VERSION, Contract
+    from facepolicy.contract.retrofit import at_current_schema
 
     m = read_manifest(MODEL, verify=False)
     if m["schema_version"] != 1:  # the shipped model may be newer; make it schema 1 again as the first releases were
@@ -78,10 +77,10 @@ def test_a_schema_1_manifest_is_upgraded():
         m.pop("closure", None)
         m["graphs"].pop("closure", None)
     c = Contract.from_manifest(m)
-    up = upgrade_manifest(m, c, ClosureRange(0.3, 0.7), {})
-    assert up["schema_version"] == 3 and up["scheduler"]["ddim_steps"] == m["scheduler"]["default_steps"]
+    up = at_current_schema(m, c)
+    assert up["schema_version"] == SCHEMA_VERSION and up["scheduler"]["ddim_steps"] == m["scheduler"]["default_steps"]
     assert "default_steps" not in up["scheduler"] and up["windows"]["lookahead_samples"] == c.lookahead_samples
-    assert Contract.from_manifest(up).closure == ClosureRange(0.3, 0.7)
+    assert Contract.from_manifest(up).lookahead_samples == c.lookahead_samples
 
 
 def test_the_rewritten_golden_run_replays_guided(probed):

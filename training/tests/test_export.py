@@ -12,20 +12,13 @@ from facepolicy.model.config import ModelConfig  # noqa: E402
 from facepolicy.contract.ddim import ddim_timesteps  # noqa: E402
 from facepolicy.contract.export import export_model  # noqa: E402
 from facepolicy.model.face_policy import FacePolicy  # noqa: E402
-from facepolicy.contract.manifest import GRAPHS, Contract, ManifestError, read_manifest  # noqa: E402
+from facepolicy.contract.manifest import GRAPHS, SCHEMA_VERSION, Contract, ManifestError, read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
 from facepolicy.contract.runtimes import TorchRuntime
 from facepolicy.contract.stream import run_stream  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=3)
-
-
-@pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    from facepolicy.template import build_template, default_glb
-
-    return build_template(default_glb(), tmp_path_factory.mktemp("template"))
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +106,7 @@ def test_manifest_describes_the_runtime(exported):
     assert m["actions"] == {**m["actions"], "eps": cfg.eps, "beta": cfg.beta, "leak": cfg.leak}
     assert len(m["scheduler"]["alphas_cumprod"]) == cfg.train_timesteps
     assert m["scheduler"]["timesteps"]["3"] == ddim_timesteps(cfg.train_timesteps, 3)
-    assert m["schema_version"] == 3 and m["scheduler"]["ddim_steps"] == cfg.ddim_steps
+    assert m["schema_version"] == SCHEMA_VERSION and m["scheduler"]["ddim_steps"] == cfg.ddim_steps
     assert m["windows"]["lookahead_samples"] == cfg.audio_window - cfg.audio_left - (cfg.n_obs * cfg.sample_rate) // int(cfg.fps)
     files = set(m["files"])
     assert {"audio_encoder.onnx", "perception.onnx", "denoiser.onnx", "template.glb", "golden/index.json"} <= files
@@ -164,9 +157,9 @@ def test_contract_reads_schema_1_and_refuses_a_wrong_lookahead(exported, tmp_pat
     (copy / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ManifestError, match="lookahead_samples is .* but its windows give"):
         read_manifest(copy)
-    m["schema_version"] = 4
+    m["schema_version"] = 5
     (copy / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(ManifestError, match="schema_version 4, this code reads 1, 2 and 3"):
+    with pytest.raises(ManifestError, match="schema_version 5, this code reads 1, 2, 3 and 4"):
         read_manifest(copy)
 
 

@@ -226,8 +226,8 @@ def _digest(value):
 
 
 @pytest.mark.parametrize("edit,pattern", [
-    (_set("schema_version", "1"), r"schema_version '1', this code reads 1, 2 and 3"),
-    (_set("schema_version", 4), r"schema_version 4, this code reads 1, 2 and 3"),
+    (_set("schema_version", "1"), r"schema_version '1', this code reads 1, 2, 3 and 4"),
+    (_set("schema_version", 5), r"schema_version 5, this code reads 1, 2, 3 and 4"),
     (_set("schema_version", True), r"schema_version True"),
     (_del("schema_version"), r"schema_version None"),
     (_del("windows"), r"field windows\.horizon is missing"),

@@ -19,13 +19,6 @@ SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, actio
 
 
 @pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    from facepolicy.template import build_template, default_glb
-
-    return build_template(default_glb(), tmp_path_factory.mktemp("template"))
-
-
-@pytest.fixture(scope="module")
 def dataset(template):
     return SyntheticDataset(template, n_train=6, n_val=2, n_test=1)
 

@@ -15,13 +15,6 @@ from synthetic_dataset import SyntheticDataset  # noqa: E402
 from test_policy_train import SMALL, make_args  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def template(tmp_path_factory):
-    from facepolicy.template import build_template, default_glb
-
-    return build_template(default_glb(), tmp_path_factory.mktemp("template"))
-
-
 def test_whisper_model_trains_exports_and_replays(template, tmp_path):
     from facepolicy.training import train as T
     from facepolicy.contract.export import export_model

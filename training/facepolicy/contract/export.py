@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--closure-guidance", type=float, nargs=2, metavar=("FROM", "TO"), default=None,
                    help="ship closure guidance (docs/model-contract.md 6a): the viseme head as a fourth graph, the "
                         "sealed-lips pose, and this strength range on its /p b m/ probability")
+    p.add_argument("--articulation", type=float, nargs=2, metavar=("GAIN", "DEAD_ZONE_MM"), default=None,
+                   help="ship an articulation gain (docs/model-contract.md 6b): the mouth's displacements beyond "
+                        "DEAD_ZONE_MM millimetres from the template scaled by GAIN on the emitted frames")
     p.add_argument("--golden-audio", default=None, help="audio file for the golden streaming run (default: synthetic)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--training-info", default=None,
@@ -83,17 +86,31 @@ def run(args) -> int:
             closure = ClosureRange(*args.closure_guidance)
         except ValueError as exc:
             raise SystemExit(f"export: --closure-guidance: {exc}") from exc
+    articulation = articulation_setting(args.articulation, "export") if args.articulation else None
     out = export_model(model, template, args.out, trained=trained, golden_audio=golden_audio,
-                       seed=args.seed, training=info, closure=closure)
+                       seed=args.seed, training=info, closure=closure, articulation=articulation)
     print(f"exported {out}")
     return 0
 
 
+def articulation_setting(values, command: str):
+    """An articulation.Articulation from a GAIN DEAD_ZONE_MM pair of flags; bad values exit, named."""
+    from .articulation import Articulation
+
+    gain, dead_zone_mm = values
+    try:
+        return Articulation(gain, dead_zone_mm * 1e-3)
+    except ValueError as exc:
+        raise SystemExit(f"{command}: --articulation {gain:g} {dead_zone_mm:g}: {exc}") from exc
+
+
 def export_model(model, template, out: str | Path, trained: bool, golden_audio: np.ndarray | None = None,
-                 seed: int = 0, training: dict | None = None, closure=None) -> Path:
+                 seed: int = 0, training: dict | None = None, closure=None, articulation=None) -> Path:
     """Exports `model` (whose large parameters are rounded to float16 in place, except a Whisper
     encoder's that it was trained with on an int8 grid, `whisper_int8`) to the folder `out`, with
-    closure guidance when `closure` (a closure.ClosureRange) is given."""
+    closure guidance when `closure` (a closure.ClosureRange) is given and an articulation gain
+    when `articulation` (an articulation.Articulation) is."""
+    from . import articulation as AR
     from .closure import POSE_FILE, sealed_lips_pose, write_pose
     from ..model.rounding import round_parameters_to_half
 
@@ -126,9 +143,13 @@ def export_model(model, template, out: str | Path, trained: bool, golden_audio: 
         export_graphs(model, tmp, int8_audio, closure=closure is not None)
         if closure is not None:
             write_pose(tmp / POSE_FILE, sealed_lips_pose(template))
-        golden = write_golden(model, tmp, seed, golden_audio, closure)
+        block = None
+        if articulation is not None:
+            AR.write_weights(tmp / AR.WEIGHTS_FILE, AR.mouth_weights(template))
+            block = AR.manifest_block(articulation, model.cfg.vertex_count, "set at export (--articulation)")
+        golden = write_golden(model, tmp, seed, golden_audio, closure, articulation)
         manifest = build_manifest(model.cfg, graph_specs(model.cfg, closure is not None), template, tmp, trained, golden,
-                                  training, OPSET, closure)
+                                  training, OPSET, closure, block)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         replace_folder(tmp, out)
     except BaseException:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .graphs import graph_specs
-from .runtimes import OnnxRuntime, TorchRuntime, read_pose
+from .runtimes import OnnxRuntime, TorchRuntime, read_pose, read_weights
 from .stream import run_stream
 from .windows import audio_window_start
 
@@ -53,10 +53,12 @@ class GoldenWriter:
         (self.folder / "index.json").write_text(json.dumps(self.index, indent=1) + "\n")
 
 
-def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closure=None) -> dict:
+def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closure=None, articulation=None) -> dict:
     """Writes <folder>/golden/ (module docstring); returns the manifest's `golden` block. With
     `closure` (a ClosureRange; the pose file already in `folder`), the closure graph has a case
-    and the stream runs guided."""
+    and the stream runs guided; with `articulation` (the weights file already in `folder`), the
+    stream's frames are gained."""
+    from .articulation import WEIGHTS_FILE
     from .closure import GRAPH as CLOSURE_GRAPH, POSE_FILE
     cfg = model.cfg
     rng = np.random.default_rng(seed)
@@ -71,7 +73,8 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closu
     noisy = rng.standard_normal((cfg.horizon, cfg.action_channels)).astype(np.float32)
     timestep = np.array([cfg.train_timesteps // 2], np.int64)
     pose = read_pose(folder / POSE_FILE, cfg.vertex_count) if closure is not None else None
-    torch_rt = TorchRuntime(model, closure, pose)
+    weights = read_weights(folder / WEIGHTS_FILE, cfg.vertex_count) if articulation is not None else None
+    torch_rt = TorchRuntime(model, closure, pose, articulation, weights)
     feats = torch_rt.encode_audio(window)[None]
     obs = torch_rt.observe(states, feats[0])[None]
     eps = torch_rt.predict_noise(noisy, int(timestep[0]), obs[0])[None]
@@ -86,7 +89,8 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closu
     # Streaming run through onnxruntime (what the browser reproduces), all noise fixed and stored.
     # Each step's emitted frames are not stored apart (the model folder has a size budget).
     runtime = OnnxRuntime(folder, 1, torch_rt.contract, tmpl,
-                          {g: s["file"] for g, s in graph_specs(cfg, closure is not None).items()}, POSE_FILE)
+                          {g: s["file"] for g, s in graph_specs(cfg, closure is not None).items()}, POSE_FILE,
+                          WEIGHTS_FILE)
     noise_rng = np.random.default_rng(seed + 1)
     result = run_stream(runtime, clip, noise=lambda i, shape: noise_rng.standard_normal(shape, dtype=np.float32), record=True)
     steps = [{"c": s["c"], "audio_window_start": int(audio_window_start(cfg, s["c"])),
@@ -103,7 +107,7 @@ def rerun_golden_stream(folder: Path, runtime) -> None:
     """Runs the folder's golden stream again through `runtime` (same audio, same stored noise,
     same K and noise scale) and rewrites its frames and step tensors, with the closure graph's
     case and each step's probabilities when the runtime is guided: for a folder whose loop
-    changed after export (closure-probe)."""
+    changed after export (closure-probe, articulate)."""
     gdir = folder / "golden"
     index = json.loads((gdir / "index.json").read_text())
 

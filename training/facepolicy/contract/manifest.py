@@ -1,9 +1,9 @@
 """manifest.json: written by the exporter, read here exactly as the browser reads it
 (docs/model-contract.md §2). The `config` block is provenance only: nothing here reads it.
 
-Schema 3 is written; schemas 1 (models/default) and 2 are still read: schema 1's
-`scheduler.default_steps` is the step count, and its look-ahead is computed from the windows.
-Schema 3 added the optional closure guidance (closure.py)."""
+Schema 4 is written; schemas 1 to 3 are still read: schema 1's `scheduler.default_steps` is
+the step count, and its look-ahead is computed from the windows. Schema 3 added the optional
+closure guidance (closure.py), schema 4 the optional articulation gain (articulation.py)."""
 from __future__ import annotations
 
 import hashlib
@@ -18,11 +18,12 @@ from urllib.parse import unquote
 import numpy as np
 
 from . import windows as W
+from .articulation import Articulation
 from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange
 from .ddim import FINAL_ALPHAS_CUMPROD, alphas_cumprod, ddim_timesteps
 
-SCHEMA_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+SCHEMA_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
 GRAPHS = ("audio_encoder", "perception", "denoiser")
 MAX_DDIM_STEPS_LISTED = 20
 
@@ -61,6 +62,7 @@ class Contract:
     initial_noise_scale: float
     timesteps: dict[int, list[int]] = field(default_factory=dict)  # K -> [t_0 .. t_{K-1}] as listed
     closure: ClosureRange | None = None  # closure guidance (schema 3), when the model has it
+    articulation: Articulation | None = None  # articulation gain (schema 4), when the model has it
     # Python-only ablations of the report (never in a manifest: those models are not exportable).
     representation: str = "action"
     decoder: str = "diffusion"
@@ -124,6 +126,8 @@ class Contract:
         elif version >= 3 and f.get(f"graphs.{CLOSURE_GRAPH}", dict, optional=True) is not None:
             raise ManifestError(f"{where}: graphs.{CLOSURE_GRAPH} is there but the closure block is not; a closure "
                                 "detector without its guidance settings: re-export the model")
+        if version >= 4 and f.get("articulation", dict, optional=True) is not None:
+            c = replace(c, articulation=_articulation(f, c, where))
         if version >= 2:
             lookahead = f.get("windows.lookahead_samples", int)
             if lookahead != c.lookahead_samples:
@@ -155,6 +159,24 @@ def _closure_range(f: "_Fields", c: Contract, where: str) -> ClosureRange:
     if not lo < hi:
         raise ManifestError(f"{where}: fields closure.from ({lo}) and closure.to ({hi}) need from < to")
     return ClosureRange(lo, hi)
+
+
+def _articulation(f: "_Fields", c: Contract, where: str) -> Articulation:
+    """The articulation block's gain and dead zone, its weights' shape checked against the model."""
+    from .articulation import MAX_GAIN
+
+    f.get("articulation.weights.file", str)
+    shape = f.get("articulation.weights.shape", list)
+    if len(shape) != 1 or f.get("articulation.weights.shape.0", int) != c.vertex_count:
+        raise ManifestError(f"{where}: field articulation.weights.shape is {shape!r}, expected [{c.vertex_count}]; "
+                            "re-export the model")
+    if f.get("articulation.weights.dtype", str) != "float32":
+        raise ManifestError(f"{where}: field articulation.weights.dtype is "
+                            f"{f.m['articulation']['weights']['dtype']!r}, expected 'float32'")
+    gain = f.get("articulation.gain", float, positive=True)
+    if gain > MAX_GAIN:
+        raise ManifestError(f"{where}: field articulation.gain is {gain!r}, expected a value in (0, {MAX_GAIN:g}]")
+    return Articulation(gain, f.get("articulation.dead_zone", float, minimum=0.0))
 
 
 _KINDS = {int: "an integer", float: "a number", str: "a string", dict: "an object", list: "a list", bool: "true or false"}
@@ -287,6 +309,8 @@ def model_files(manifest: dict, folder: Path, where: str) -> dict[str, Path]:
     if f.get("closure", dict, optional=True) is not None:
         named[f"graphs.{CLOSURE_GRAPH}.file"] = f.get(f"graphs.{CLOSURE_GRAPH}.file", str)
         named["closure.pose.file"] = f.get("closure.pose.file", str)
+    if f.get("articulation", dict, optional=True) is not None:
+        named["articulation.weights.file"] = f.get("articulation.weights.file", str)
     if f.get("golden", dict, optional=True) is not None:
         named["golden.file"] = f.get("golden.file", str)
     out = {k: resolve_model_file(folder, v, k, where) for k, v in named.items()}
@@ -343,6 +367,9 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
                                ("closure pose", manifest["closure"]["pose"]["file"])):
                 if name not in files:
                     raise ManifestError(f"{path}: the {what} file {name} is not covered by the manifest's hashes")
+        if "articulation" in manifest and manifest["articulation"]["weights"]["file"] not in files:
+            raise ManifestError(f"{path}: the articulation weights file {manifest['articulation']['weights']['file']} "
+                                "is not covered by the manifest's hashes")
         template = paths["template.file"]
         if not template.is_file():
             raise ManifestError(f"{path}: field template.file names {template_name}, which is missing from {folder}")
@@ -355,9 +382,10 @@ def read_manifest(folder: str | Path, verify: bool = True) -> dict:
 
 
 def build_manifest(cfg, graphs: dict, template, folder: Path, trained: bool, golden: dict, training: dict | None,
-                   opset: int, closure: ClosureRange | None = None) -> dict:
-    """The schema-3 manifest of an export of a model with config `cfg` into `folder` (every file
-    but the manifest already written there), with closure guidance when `closure` is given."""
+                   opset: int, closure: ClosureRange | None = None, articulation: dict | None = None) -> dict:
+    """The manifest of an export of a model with config `cfg` into `folder` (every file but the
+    manifest already written there), with closure guidance when `closure` is given and the
+    `articulation` block (articulation.manifest_block) when given."""
     from .closure import manifest_block
 
     c = Contract.from_config(cfg)
@@ -405,6 +433,7 @@ def build_manifest(cfg, graphs: dict, template, folder: Path, trained: bool, gol
         "regions": {"lip": [int(i) for i in template.lip], "upper_face": [int(i) for i in template.upper_face]},
         "golden": golden,
         **({"closure": manifest_block(closure, c.vertex_count)} if closure else {}),
+        **({"articulation": articulation} if articulation else {}),
         "config": cfg.to_dict(),  # provenance: the training-side config, read by no runtime
     }
     if training is not None:

@@ -24,15 +24,31 @@ def read_pose(path: Path, vertex_count: int) -> np.ndarray:
     return pose
 
 
+def read_weights(path: Path, vertex_count: int) -> np.ndarray:
+    """articulation.bin as (V,) float32, little-endian; a wrong size or a weight that is not a
+    number in [0, 1] is refused, naming the vertex."""
+    data = path.read_bytes()
+    if len(data) != vertex_count * 4:
+        raise ManifestError(f"{path}: {len(data)} bytes, expected {vertex_count * 4} ({vertex_count} vertices x 1 "
+                            "float32); re-export the model")
+    w = np.frombuffer(data, "<f4").astype(np.float32)
+    bad = ~(np.isfinite(w) & (w >= 0) & (w <= 1))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ManifestError(f"{path}: the weight of vertex {i} is {float(w[i])!r}, expected a number in [0, 1]; "
+                            "re-export the model")
+    return w
+
+
 class OnnxRuntime:
     """The ONNX graphs of a model folder (onnxruntime, CPU), read through its manifest; or, with
     `contract`, `template` and `files` given (and `pose_file` for a contract with closure
-    guidance), graphs that have no manifest yet (while an export writes its golden vectors).
+    guidance, `weights_file` for one with an articulation gain), graphs that have no manifest yet (while an export writes its golden vectors).
     verify=False skips the files' hashes (a folder being written whose hashes are not final)."""
 
     def __init__(self, folder: str | Path, threads: int = 2, contract: Contract | None = None,
                  template: np.ndarray | None = None, files: dict[str, str] | None = None,
-                 pose_file: str | None = None, verify: bool = True):
+                 pose_file: str | None = None, weights_file: str | None = None, verify: bool = True):
         import onnxruntime as ort
 
         from ..template import load_template
@@ -58,11 +74,15 @@ class OnnxRuntime:
             if contract.closure is not None:
                 files[CLOSURE_GRAPH] = self.manifest["graphs"][CLOSURE_GRAPH]["file"]
                 pose_file = self.manifest["closure"]["pose"]["file"]
+            if contract.articulation is not None:
+                weights_file = self.manifest["articulation"]["weights"]["file"]
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         self.folder, self.contract, self.template = folder, contract, np.asarray(template, np.float32)
         self.closure_pose = read_pose(folder / pose_file, contract.vertex_count) if contract.closure else None
+        self.articulation_weights = (read_weights(folder / weights_file, contract.vertex_count)
+                                     if contract.articulation else None)
         self.sessions = {}
         for g in GRAPHS + ((CLOSURE_GRAPH,) if contract.closure else ()):
             try:
@@ -91,14 +111,19 @@ class OnnxRuntime:
 
 class TorchRuntime:
     """A model.face_policy.FacePolicy behind the same interface, on the contract its config exports
-    to; with `closure` (a guidance range) and `closure_pose` ((V, 4), closure.sealed_lips_pose), guided."""
+    to; with `closure` (a guidance range) and `closure_pose` ((V, 4), closure.sealed_lips_pose), guided;
+    with `articulation` and `articulation_weights` ((V,), articulation.mouth_weights), with a gain."""
 
-    def __init__(self, model, closure: ClosureRange | None = None, closure_pose: np.ndarray | None = None):
+    def __init__(self, model, closure: ClosureRange | None = None, closure_pose: np.ndarray | None = None,
+                 articulation=None, articulation_weights: np.ndarray | None = None):
         if (closure is None) != (closure_pose is None):
             raise ValueError("closure guidance needs both a range and a pose")
+        if (articulation is None) != (articulation_weights is None):
+            raise ValueError("an articulation gain needs both its setting and its weights")
         self.model = model.eval()
-        self.contract = replace(Contract.from_config(model.cfg), closure=closure)
+        self.contract = replace(Contract.from_config(model.cfg), closure=closure, articulation=articulation)
         self.closure_pose = closure_pose
+        self.articulation_weights = articulation_weights
         self.template = model.template.cpu().numpy()
 
     def _call(self, method: str, *arrays) -> np.ndarray:

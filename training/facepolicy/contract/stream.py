@@ -10,6 +10,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import actions as A
+from .articulation import articulate_frames
 from .closure import ClosureRange, guide_frames
 from .ddim import ddim_sample
 from .manifest import Contract
@@ -28,6 +29,7 @@ class PolicyRuntime(Protocol):
 
     # Only where contract.closure is set (closure guidance, closure.py):
     # closure(features) (H, A) -> (H,) probabilities; closure_pose (V, 4).
+    # Only where contract.articulation is set (articulation.py): articulation_weights (V,).
 
 
 @dataclass
@@ -105,12 +107,17 @@ class PolicyStream:
         if self.closure is not None:
             closure = np.asarray(rt.closure(features), np.float32)
             frames = guide_frames(frames, closure[executed_rows(c)], rt.closure_pose, self.closure.lo, self.closure.hi)
+        states = self.history
+        # The history keeps the loop's own frames; the articulation gain shapes only what is emitted.
+        self.history = np.concatenate([self.history, frames])[-c.n_obs:]
+        if c.articulation is not None and c.articulation.gain != 1.0:
+            frames = articulate_frames(frames, self.template, rt.articulation_weights, c.articulation.gain,
+                                       c.articulation.dead_zone)
         if self.record:
             self.steps.append({"c": self.c, "audio_window": window, "audio_features": features,
-                               "states": self.history.copy(), "observation": obs, "noise": noise,
+                               "states": states.copy(), "observation": obs, "noise": noise,
                                "actions": sample, "frames": frames,
                                **({"closure": closure} if closure is not None else {})})
-        self.history = np.concatenate([self.history, frames])[-c.n_obs:]
         self.c += c.n_act
         self.step_index += 1
         return frames

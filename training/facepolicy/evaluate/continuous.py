@@ -141,7 +141,7 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
     from ..contract.stream import gaussian_noise, run_stream
     from ..contract.windows import frame_at
     from .scoring import Scorer
-    from .sources import guidance_of, open_policy_on_head
+    from .sources import loop_of, open_policy_on_head
 
     exclude = NOT_THEIR_LANGUAGE if exclude is None else exclude
     ds = open_corpus(corpus, split)
@@ -191,6 +191,6 @@ def continuous_check(model: str | Path, corpus: str | Path, *, split: str = "tes
     return {"model": str(model), "kind": kind, "corpus": str(ds.root), "split": split, "seed": seed,
             "ddim_steps": ddim_steps or cfg.ddim_steps,
             "initial_noise_scale": cfg.initial_noise_scale if initial_noise_scale is None else initial_noise_scale,
-            "closure_guidance": guidance_of(rt), "min_seconds": min_seconds, "per_language": per_language,
+            **loop_of(rt), "min_seconds": min_seconds, "per_language": per_language,
             "excluded": {k: v for k, v in exclude.items() if k in ds.voices},
             "languages": by_lang, "all": results(list(acc.values()))}

@@ -61,7 +61,7 @@ def run(args) -> int:
     from ..datasets.base import DatasetError
     from ..files import write_json_atomic
     from ..model.checkpoint import CheckpointError
-    from .sources import closure_choice, open_policy_on_head
+    from .sources import articulation_choice, closure_choice, open_policy_on_head
 
     given = [f"--{k}" for k in WORD_CHECK_ONLY if getattr(args, k, None) is not None]
     if given:
@@ -74,7 +74,7 @@ def run(args) -> int:
                   baselines=not args.no_baselines, progress=True)
     model = args.model or args.checkpoint
     try:
-        runtime = open_policy_on_head(model, args.template, args.threads, closure_choice(args))
+        runtime = open_policy_on_head(model, args.template, args.threads, closure_choice(args), articulation_choice(args))
         out = {"real": continuous_check(model, args.corpus, split=args.split, runtime=runtime, **common)}
         if args.synthetic:
             # The synthetic corpus need not hold every language checked: those it lacks are left out.

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..contract.stream import add_sampling_arguments
 from ..cores import passive_omp_wait
-from .sources import add_closure_arguments, add_source_arguments
+from .sources import add_loop_arguments, add_source_arguments
 
 UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm², abs)", 1e6),
          "ufve": ("UFVE (mm)", 1e3), "lip_jerk": ("lip jerk (m/s³)", 1.0)}
@@ -22,7 +22,7 @@ UNITS = {"mve": ("MVE (mm)", 1e3), "lve": ("LVE (mm²)", 1e6), "fdd": ("FDD (mm�
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_source_arguments(p)
     add_sampling_arguments(p)
-    add_closure_arguments(p)
+    add_loop_arguments(p)
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N sequences of the split")
@@ -93,7 +93,7 @@ def run(args) -> int:
     from ..datasets import open_dataset
     from ..files import write_json_atomic
     from ..template import SHIPPED_TEMPLATE, load_template
-    from .sources import closure_choice, guidance_of, open_policy, with_closure
+    from .sources import articulation_choice, closure_choice, loop_of, open_policy, with_articulation, with_closure
 
     ds = open_dataset(args.data)
     ids = ds.ids(args.split)[:: args.stride]
@@ -110,12 +110,15 @@ def run(args) -> int:
     from .conditions import RealVoiceError
 
     try:
-        runtime = with_closure(runtime, load_template(template_dir), closure_choice(args))
+        asset = load_template(template_dir)
+        runtime = with_articulation(with_closure(runtime, asset, closure_choice(args)), asset, articulation_choice(args))
     except RealVoiceError as exc:
         raise SystemExit(f"eval: {exc}") from exc
-    guidance = guidance_of(runtime)
+    loop = loop_of(runtime)
+    guidance, articulation = loop["closure_guidance"], loop["articulation"]
     steps = args.ddim_steps or runtime.contract.ddim_steps
     name += f", closure guidance {guidance[0]:g}-{guidance[1]:g}" if guidance else ""
+    name += f", articulation gain {articulation[0]:g}" if articulation else ""
     results = {f"{name}, K={steps}": evaluate_runtime(runtime, ds, ids, steps, args.seed,
                                                       initial_noise_scale=args.initial_noise_scale)}
     if not args.no_baselines:
@@ -130,5 +133,5 @@ def run(args) -> int:
             print(markdown_table({k: r["by_voice_family"][fam] for k, r in results.items() if fam in r.get("by_voice_family", {})}))
     if args.json:
         write_json_atomic(args.json, {"data": args.data, "split": args.split, "sequences": len(ids),
-                                      "ddim_steps": steps, "closure_guidance": guidance, "results": results})
+                                      "ddim_steps": steps, **loop, "results": results})
     return 0

@@ -53,7 +53,7 @@ import numpy as np
 from ..contract.stream import MODEL_CLOSURE, add_sampling_arguments
 from .conditions import CONDITIONS, SETTLE_S, RealVoiceError, condition_audio
 from .lip_gap import CLOSED_MM, is_bilabial, pooled, silence_dynamics, word_measures
-from .sources import add_closure_arguments, add_source_arguments, closure_choice, guidance_of, open_policy_on_head
+from .sources import add_loop_arguments, add_source_arguments, articulation_choice, closure_choice, loop_of, open_policy_on_head
 
 
 FIGURE_WORDS = ("pizzeria_pepperoni", "umbrella", "pizzeria_salami")  # mid-word p, m b, m
@@ -67,7 +67,8 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
                      ddim_steps: int | None = None, seed: int = 0, limit: int | None = None,
                      only: list[str] | None = None, threads: int = 1, conditions: list[str] | None = None,
                      baselines: bool = True, initial_noise_scale: float | None = None,
-                     figure: str | Path | None = None, progress: bool = False, closure=MODEL_CLOSURE) -> dict:
+                     figure: str | Path | None = None, progress: bool = False, closure=MODEL_CLOSURE,
+                     articulation_gain: float | None = None) -> dict:
     """Run the real-voice check on one model; returns plain floats (JSON-ready).
 
     model: an exported model folder (models/default layout: its ONNX graphs run on onnxruntime)
@@ -119,7 +120,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown or not names:
         raise RealVoiceError(f"unknown conditions {unknown}; choose from {', '.join(CONDITIONS)}")
-    runtime, asset, kind = open_policy_on_head(model, template, threads, closure)
+    runtime, asset, kind = open_policy_on_head(model, template, threads, closure, articulation_gain)
     cfg = runtime.contract
     ds = RealWordsDataset(words or DEFAULT_ROOT, template_dir=asset.path)
     if ds.sample_rate != cfg.sample_rate or ds.fps != cfg.fps:
@@ -182,7 +183,7 @@ def real_voice_check(model: str | Path, *, words: str | Path | None = None, temp
         results["reference"] = {"clean": pooled(ref_words, [], [])}
     out = {"model": str(model), "kind": kind, "ddim_steps": ddim_steps or cfg.ddim_steps, "seed": seed,
            "initial_noise_scale": cfg.initial_noise_scale if initial_noise_scale is None else initial_noise_scale,
-           "closure_guidance": guidance_of(runtime),
+           **loop_of(runtime),
            "words": len(ids),
            "conditions": names, "closure_threshold_mm": CLOSED_MM, "results": results}
     if dyn:
@@ -271,7 +272,7 @@ def markdown(result: dict) -> str:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_source_arguments(p)
     add_sampling_arguments(p)
-    add_closure_arguments(p)
+    add_loop_arguments(p)
     p.add_argument("--words", default=None, help="folder of real recorded words (default: ktuberling-data's English words)")
     p.add_argument("--template", default=None, help="template folder, for a checkpoint trained on another head")
     p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
@@ -309,7 +310,7 @@ def run(args) -> int:
                                   ddim_steps=args.ddim_steps, seed=args.seed, limit=args.limit, threads=args.threads,
                                   conditions=args.conditions, baselines=not args.no_baselines,
                                   initial_noise_scale=args.initial_noise_scale, figure=args.figure, progress=True,
-                                  closure=closure_choice(args))
+                                  closure=closure_choice(args), articulation_gain=articulation_choice(args))
     except (RealVoiceError, DatasetError, CheckpointError, ManifestError) as exc:
         raise SystemExit(f"realvoice: {exc}") from exc
     print(f"\n{result['words']} real words, K = {result['ddim_steps']}, closed = gap within {CLOSED_MM:g} mm of the "

@@ -19,8 +19,13 @@ def add_source_arguments(p) -> None:
     src.add_argument("--checkpoint", help="training checkpoint (the PyTorch model, EMA weights)")
 
 
-def add_closure_arguments(p) -> None:
-    """--closure-guidance FROM TO | --no-closure-guidance (argparse; default: the model's own)."""
+def add_loop_arguments(p) -> None:
+    """The loop's settings (argparse; default: the model's own): --closure-guidance FROM TO |
+    --no-closure-guidance, and --articulation-gain G."""
+    p.add_argument("--articulation-gain", type=float, default=None, metavar="G",
+                   help="scale the mouth's large motions by G on the emitted frames (docs/model-contract.md 6b); "
+                        "1: off (default: the model's own gain; a model without one gets the template's mouth "
+                        "weights and a 1 mm dead zone)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--closure-guidance", type=float, nargs=2, metavar=("FROM", "TO"), default=None,
                    help="pull the lips shut where the viseme head's /p b m/ probability p is high: strength "
@@ -29,7 +34,7 @@ def add_closure_arguments(p) -> None:
 
 
 def closure_choice(args):
-    """The loop's closure setting from add_closure_arguments' flags: MODEL_CLOSURE, None or a range."""
+    """The loop's closure setting from add_loop_arguments' flags: MODEL_CLOSURE, None or a range."""
     from ..contract.closure import ClosureRange
 
     if getattr(args, "no_closure_guidance", False):
@@ -41,6 +46,35 @@ def closure_choice(args):
         except ValueError as exc:
             raise SystemExit(f"--closure-guidance {lo:g} {hi:g}: {exc}") from exc
     return MODEL_CLOSURE
+
+
+def articulation_choice(args) -> float | None:
+    """--articulation-gain's value (None: the model's own), checked."""
+    from ..contract.articulation import Articulation
+
+    gain = getattr(args, "articulation_gain", None)
+    if gain is not None:
+        try:
+            Articulation(gain, 0.0)
+        except ValueError as exc:
+            raise SystemExit(f"--articulation-gain {gain:g}: {exc}") from exc
+    return gain
+
+
+def with_articulation(runtime, asset, gain: float | None):
+    """`runtime` with articulation gain `gain` (None: as the model has it; 1: off). A model without
+    a gain of its own gets `asset`'s mouth weights and the default dead zone."""
+    from ..contract import articulation as AR
+
+    if gain is None:
+        return runtime
+    out = copy.copy(runtime)
+    own = runtime.contract.articulation
+    a = None if gain == 1.0 else AR.Articulation(gain, own.dead_zone if own else AR.DEFAULT_DEAD_ZONE)
+    out.contract = replace(runtime.contract, articulation=a)
+    if a is not None and getattr(runtime, "articulation_weights", None) is None:
+        out.articulation_weights = AR.mouth_weights(asset)
+    return out
 
 
 def with_closure(runtime, asset, closure):
@@ -61,10 +95,12 @@ def with_closure(runtime, asset, closure):
     return out
 
 
-def guidance_of(runtime) -> list[float] | None:
-    """[from, to] of the closure guidance a runtime runs with (for result files), or None."""
-    c = runtime.contract.closure
-    return None if c is None else [c.lo, c.hi]
+def loop_of(runtime) -> dict:
+    """The loop settings a runtime runs with, for result files: closure guidance [from, to] and
+    articulation [gain, dead zone in metres], each None when off."""
+    c, a = runtime.contract.closure, runtime.contract.articulation
+    return {"closure_guidance": None if c is None else [c.lo, c.hi],
+            "articulation": None if a is None else [a.gain, a.dead_zone]}
 
 
 def open_policy(source: str | Path, threads: int = 1):
@@ -85,9 +121,11 @@ def open_policy(source: str | Path, threads: int = 1):
     raise FileNotFoundError(f"{source}: neither an exported model folder nor a checkpoint file")
 
 
-def open_policy_on_head(source: str | Path, template: str | Path | None, threads: int, closure=MODEL_CLOSURE):
+def open_policy_on_head(source: str | Path, template: str | Path | None, threads: int, closure=MODEL_CLOSURE,
+                        articulation_gain: float | None = None):
     """(runtime, template asset, kind) for an exported model folder or a training checkpoint,
-    with closure guidance as `closure` (closure_choice) says."""
+    with closure guidance as `closure` (closure_choice) says and the articulation gain as
+    `articulation_gain` (articulation_choice) does."""
     from ..template import SHIPPED_TEMPLATE, load_template
     from .conditions import RealVoiceError
 
@@ -107,4 +145,4 @@ def open_policy_on_head(source: str | Path, template: str | Path | None, threads
     if asset.neutral.shape != runtime.template.shape or not np.allclose(asset.neutral, runtime.template, atol=1e-6):
         raise RealVoiceError(f"{source}: its template is not the head in {asset.path}; pass template= the folder "
                              "it was trained on")
-    return with_closure(runtime, asset, closure), asset, kind
+    return with_articulation(with_closure(runtime, asset, closure), asset, articulation_gain), asset, kind

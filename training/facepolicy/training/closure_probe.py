@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -162,26 +161,12 @@ def export_probe_graph(probe: Probe, horizon: int, path: Path) -> None:
                           dynamic_axes={"audio_features": {0: "batch"}, "closure": {0: "batch"}})
 
 
-def upgrade_manifest(m: dict, contract, r: ClosureRange, probe_info: dict) -> dict:
-    """The model's manifest at schema 3 with the closure graph and block (schema-1 fields renamed)."""
-    m = json.loads(json.dumps(m))
-    if m["schema_version"] == 1:
-        m["scheduler"]["ddim_steps"] = m["scheduler"].pop("default_steps")
-        m["windows"]["lookahead_samples"] = contract.lookahead_samples
-    m["schema_version"] = 3
-    m["graphs"][GRAPH] = closure_graph_spec(m["graphs"]["audio_encoder"]["outputs"][0], contract.horizon)
-    m["closure"] = {**manifest_block(r, contract.vertex_count, PROBE_METHOD), "probe": probe_info}
-    return m
-
-
 def run(args) -> int:
-    from ..contract.golden import rerun_golden_stream
-    from ..contract.manifest import folder_hashes, read_manifest
+    from ..contract.retrofit import at_current_schema, rewrite_model_folder
     from ..contract.runtimes import OnnxRuntime
     from ..cores import passive_omp_wait
     from ..datasets import open_dataset
     from ..datasets.mixture import open_mixture
-    from ..files import replace_folder
     from ..template import load_template
 
     passive_omp_wait()
@@ -219,11 +204,7 @@ def run(args) -> int:
             "augment": args.augment, "seed": args.seed, "val": report, "seconds": round(time.time() - t0, 1)}
     print("validation rows:", json.dumps(report, indent=1) if report else f"none ({args.data} has no val split)")
 
-    tmp = out.with_name(out.name + ".tmp-probe")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
-        shutil.copytree(src, tmp)
+    def change(tmp: Path) -> dict:
         export_probe_graph(probe, runtime.contract.horizon, tmp / f"{GRAPH}.onnx")
         write_pose(tmp / POSE_FILE, sealed_lips_pose(load_template(src / runtime.manifest["template"]["file"])))
         notices = [Path(part) / "NOTICE" for part in [args.data] + [s.rpartition("=")[0] for s in (args.data_mix or "").split(",") if s]]
@@ -231,17 +212,11 @@ def run(args) -> int:
             for notice in notices:
                 if notice.is_file() and notice.read_text().strip() not in (tmp / "NOTICE").read_text():
                     f.write(f"\n{GRAPH}.onnx (the closure probe) was fitted on {notice.parent.name}:\n\n{notice.read_text()}")
-        manifest = upgrade_manifest(runtime.manifest, runtime.contract, r, info)
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
-        # The golden stream is run again with the guidance on (same audio, same noise).
-        guided = OnnxRuntime(tmp, threads=args.threads, verify=False)
-        rerun_golden_stream(tmp, guided)
-        manifest["files"] = folder_hashes(tmp)
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
-        read_manifest(tmp)  # every hash and field as a reader checks them
-        replace_folder(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        m = at_current_schema(runtime.manifest, runtime.contract)
+        m["graphs"][GRAPH] = closure_graph_spec(m["graphs"]["audio_encoder"]["outputs"][0], runtime.contract.horizon)
+        m["closure"] = {**manifest_block(r, runtime.contract.vertex_count, PROBE_METHOD), "probe": info}
+        return m
+
+    rewrite_model_folder(src, out, change, args.threads)
     print(f"wrote {out} (closure guidance from {r.lo:g} to {r.hi:g})")
     return 0
