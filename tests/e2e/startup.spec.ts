@@ -49,9 +49,9 @@ test('a repeat visit loads the model from Cache Storage, hash-checked; a tampere
   test.setTimeout(300_000);
   const manifest = manifestJson();
   // Every file the model needs: its graphs (a guided model's closure detector among them), the
-  // closure pose where it has one, and the template.
+  // closure pose and the articulation weights where it has them, and the template.
   const files: string[] = [...Object.values(manifest.graphs as Record<string, { file: string }>).map((g) => g.file),
-    ...(manifest.closure ? [manifest.closure.pose.file] : []), manifest.template.file];
+    ...(manifest.closure ? [manifest.closure.pose.file] : []), ...(manifest.articulation ? [manifest.articulation.weights.file] : []), manifest.template.file];
   const size = (f: string) => readFileSync(resolve(MODEL_DIR, f)).length;
   const total = files.reduce((s, f) => s + size(f), 0);
   const context = await browser.newContext();

@@ -2,7 +2,7 @@ import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import * as ort from 'onnxruntime-web';
 import { describe, expect, it } from 'vitest';
-import { readClosurePose, validateManifest } from '../../src/core/manifest';
+import { readArticulationWeights, readClosurePose, validateManifest } from '../../src/core/manifest';
 import { gaussianNoise, PolicyStream } from '../../src/core/policy';
 import { GraphClock } from '../../workers/graph-clock';
 import { OrtGraphs, type GraphBuffers } from '../../workers/ort-graphs';
@@ -23,15 +23,18 @@ describe('GraphClock', () => {
     };
     const poseFile = manifest.closure?.pose.file;
     const closurePose = poseFile ? readClosurePose(manifest, readBuffer(resolve(MODEL_DIR, poseFile)), poseFile) : undefined;
+    // A model with an articulation gain (contract section 6b) needs its weights too.
+    const weightsFile = manifest.articulation?.weights.file;
+    const articulationWeights = weightsFile ? readArticulationWeights(readBuffer(resolve(MODEL_DIR, weightsFile)), manifest.vertex_count, weightsFile) : undefined;
     const graphs = await OrtGraphs.create(ort, manifest, buffers, 'wasm');
     const golden = loadGolden();
     const s = golden.index.stream;
     const template = golden.f32(s.steps[0].states as string).slice(0, manifest.vertex_count * 3);
     const window = golden.f32(s.steps[0].audio_window as string);
 
-    const plain = new PolicyStream(manifest, template, graphs, gaussianNoise(3), { closurePose });
+    const plain = new PolicyStream(manifest, template, graphs, gaussianNoise(3), { closurePose, articulationWeights });
     const clock = new GraphClock(graphs);
-    const timed = new PolicyStream(manifest, template, clock, gaussianNoise(3), { closurePose });
+    const timed = new PolicyStream(manifest, template, clock, gaussianNoise(3), { closurePose, articulationWeights });
     plain.ddimSteps = timed.ddimSteps = 4;
     const expected = await plain.step(window);
     const t0 = performance.now();
