@@ -259,13 +259,15 @@ describe('model loading', () => {
     expect(await sha256Hex(model.graphs.denoiser)).toBe(model.manifest.files[model.manifest.graphs.denoiser.file]);
     expect(model.template.byteLength).toBeGreaterThan(0);
     expect(progress.length).toBeGreaterThan(3);
-    // Every file the model needs, a guided model's closure.onnx and closure.bin too, is loaded and counted.
+    // Every file the model needs, a guided model's closure.onnx and closure.bin and a gained
+    // model's articulation.bin too, is loaded and counted.
     const m = model.manifest;
     expect(Object.keys(model.graphs).sort()).toEqual(modelGraphNames(m).sort());
     expect(model.closurePose !== undefined).toBe(m.closure !== undefined);
+    expect(model.articulationWeights !== undefined).toBe(m.articulation !== undefined);
     if (m.graphs.closure) expect(await sha256Hex(model.graphs.closure!)).toBe(m.files[m.graphs.closure.file]);
-    expect(progress[progress.length - 1]).toBe(
-      modelGraphNames(m).reduce((s, g) => s + model.graphs[g]!.byteLength, model.template.byteLength + (model.closurePose?.byteLength ?? 0)));
+    const extras = (model.closurePose?.byteLength ?? 0) + (model.articulationWeights?.byteLength ?? 0);
+    expect(progress[progress.length - 1]).toBe(modelGraphNames(m).reduce((s, g) => s + model.graphs[g]!.byteLength, model.template.byteLength + extras));
   });
 
   it('refuses a file whose bytes do not match the manifest', async () => {
