@@ -298,8 +298,8 @@ export function articulateFrames(frames: Float32Array, template: Float32Array, w
       if (w === 0) continue;
       const dx = frames[o] - template[t], dy = frames[o + 1] - template[t + 1], dz = frames[o + 2] - template[t + 2];
       const n = Math.sqrt(dx * dx + dy * dy + dz * dz);
-      // Inside the dead zone k = 0, and x + 0 d is still computed: it is x, down to the sign of a zero.
       const k = n > deadZone ? (g1 * w) * (1 - deadZone / n) : 0;
+      if (k === 0) continue; // y = x exactly, down to the sign of a zero coordinate (as in Python)
       frames[o] = frames[o] + k * dx; // the Float32Array rounds once, as float32() does
       frames[o + 1] = frames[o + 1] + k * dy;
       frames[o + 2] = frames[o + 2] + k * dz;

@@ -10,6 +10,7 @@ import { readArticulationWeights, validateManifest } from '../../src/core/manife
 import { articulateFrames } from '../../src/core/policy';
 import { loadGolden, readBuffer, shippedManifest } from '../unit/golden';
 import { FIXTURES, fixture, readPcm16 } from './helpers';
+import { installChunkPusher } from './chunk-pusher';
 
 // The articulation gain (docs/model-contract.md section 6b) through the library as pages use it
 // (dist-lib/): the model's gain by default, `articulation-gain` on the element, the setter, a
@@ -52,6 +53,7 @@ test('articulation gain: the model\'s by default, 1 by attribute and by setter, 
   expect(unweighted.length).toBeGreaterThan(V / 2); // the gain acts around the mouth only
   const audio = readPcm16(fixture('speech_22k.wav'));
   const sampled = [1, 2, 3, 8, 9, 30, 31, 60, 61, 90, 120]; // frames returned whole, to check against articulateFrames
+  await page.addInitScript(installChunkPusher);
   await page.goto(`${base}/page/`);
   const result = await page.evaluate(async ({ rate, samples, unweighted, sampled }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
@@ -116,30 +118,7 @@ test('articulation gain: the model\'s by default, 1 by attribute and by setter, 
     const afterReset = face.articulationGain;
     const again = await play(face);
 
-    /** Pushes the speech in two chunks; `between` runs once the first chunk's first three steps have arrived. */
-    const push = async (between: () => void) => {
-      const frames = new Map<number, Float32Array>();
-      const errors: string[] = [];
-      let steps = 0, last = 0;
-      let wake = () => {};
-      const onFrame = (e: any) => frames.set(e.detail.index, e.detail.vertices.slice());
-      const onStep = (e: any) => { steps++; last = Math.max(last, e.detail.first + e.detail.frames - 1); wake(); };
-      const onError = (e: any) => errors.push(`${e.detail.code}: ${e.detail.message}`);
-      face.addEventListener('frame', onFrame);
-      face.addEventListener('step', onStep);
-      face.addEventListener('error', onError);
-      const all = Float32Array.from(samples), cut = Math.round(all.length * 0.4);
-      const ended = new Promise<any>((ok) => face.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
-      face.push(all.slice(0, cut), rate);
-      await new Promise<void>((ok) => { wake = () => { if (steps >= 3) ok(); }; wake(); });
-      const before = last;
-      between();
-      face.push(all.slice(cut), rate);
-      face.end();
-      const end = await ended;
-      for (const [type, fn] of [['frame', onFrame], ['step', onStep], ['error', onError]] as const) face.removeEventListener(type, fn);
-      return { frames, before, end: end.reason as string, errors };
-    };
+    const push = (between: () => void) => (window as any).pushInTwoChunks(face, samples, rate, between);
     const pushedOn = await push(() => {});
     face.articulationGain = 1;
     const pushedOff = await push(() => {});

@@ -7,6 +7,7 @@ import { join, resolve } from 'node:path';
 // @ts-expect-error plain JavaScript module without declarations
 import { serve } from '../../examples/serve.mjs';
 import { FIXTURES, fixture, manifestJson, readPcm16 } from './helpers';
+import { installChunkPusher } from './chunk-pusher';
 
 // Closure guidance switched on and off through the library as pages use it (dist-lib/), with the
 // shipped guided model: the same speech, the same seed (every file stream starts from seed 1),
@@ -35,6 +36,7 @@ test('closure guidance: on by default, off by attribute and by setter, switched 
   const manifest = manifestJson();
   test.skip(!manifest.closure, 'models/default has no closure guidance');
   const audio = readPcm16(fixture('speech_22k.wav')); // "… Papa made a big map, and Bob ate a bagel …"
+  await page.addInitScript(installChunkPusher);
   await page.goto(`${base}/page/`);
   const result = await page.evaluate(async ({ rate, samples, lip, upper }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
@@ -90,34 +92,7 @@ test('closure guidance: on by default, off by attribute and by setter, switched 
     face.closureGuidance = true;
     const again = await play(face);
 
-    /**
-     * Pushes the speech in two chunks; `between` runs after the first chunk's first three steps
-     * have arrived (the worker cannot step past the audio it has, so the rest of the sentence is
-     * still to come). Returns the frames and the last frame index received before `between`.
-     */
-    const push = async (between: () => void) => {
-      const frames = new Map<number, Float32Array>();
-      const errors: string[] = [];
-      let steps = 0, last = 0;
-      let wake = () => {};
-      const onFrame = (e: any) => frames.set(e.detail.index, e.detail.vertices.slice());
-      const onStep = (e: any) => { steps++; last = Math.max(last, e.detail.first + e.detail.frames - 1); wake(); };
-      const onError = (e: any) => errors.push(`${e.detail.code}: ${e.detail.message}`);
-      face.addEventListener('frame', onFrame);
-      face.addEventListener('step', onStep);
-      face.addEventListener('error', onError);
-      const all = Float32Array.from(samples), cut = Math.round(all.length * 0.4);
-      const ended = new Promise<any>((ok) => face.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
-      face.push(all.slice(0, cut), rate);
-      await new Promise<void>((ok) => { wake = () => { if (steps >= 3) ok(); }; wake(); });
-      const before = last;
-      between();
-      face.push(all.slice(cut), rate);
-      face.end();
-      const end = await ended;
-      for (const [type, fn] of [['frame', onFrame], ['step', onStep], ['error', onError]] as const) face.removeEventListener(type, fn);
-      return { frames, before, end: end.reason as string, errors };
-    };
+    const push = (between: () => void) => (window as any).pushInTwoChunks(face, samples, rate, between);
     face.closureGuidance = false;
     const pushedOff = await push(() => {});
     const pushedLive = await push(() => { face.closureGuidance = true; }); // switched on mid-utterance

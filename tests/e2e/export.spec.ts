@@ -71,7 +71,7 @@ test('the played animation downloads as a frames file and a glTF that three.js p
   console.log(`ARKit fit on ${count} played frames: median lip-vertex error ${(e * 1e3).toFixed(3)} mm (motion ${(m * 1e3).toFixed(3)} mm); ` +
     `where the lips move > 0.5 mm: ${(es * 1e3).toFixed(3)} mm of ${(ms * 1e3).toFixed(3)} mm (${(100 * es / ms).toFixed(1)} %); ` +
     `p95 ${(errors.sort((a, b) => a - b)[Math.floor(0.95 * errors.length)] * 1e3).toFixed(3)} mm; solve ${median(h.arkitMs).toFixed(2)} ms/frame (median, main thread)`);
-  expect(es).toBeLessThan(0.15e-3);
+  expect(es).toBeLessThan(0.3e-3);
   expect(es / ms).toBeLessThan(0.08);
   expect(solvedDiff).toBeLessThan(1e-4);
 

@@ -19,6 +19,7 @@ from facepolicy.contract.stream import gaussian_noise, run_stream  # noqa: E402
 from facepolicy.evaluate.sources import loop_of, with_articulation  # noqa: E402
 from facepolicy.model.config import ModelConfig  # noqa: E402
 from facepolicy.model.face_policy import FacePolicy  # noqa: E402
+from golden_replay import replay_golden_stream  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
@@ -89,17 +90,7 @@ def test_the_export_carries_the_gain_and_its_golden_run_replays(gained):
     m = read_manifest(gained)
     assert m["schema_version"] == 4 and m["articulation"]["gain"] == GAIN.gain
     assert m["articulation"]["dead_zone"] == GAIN.dead_zone and AR.WEIGHTS_FILE in m["files"]
-    index = json.loads((gained / "golden" / "index.json").read_text())
-
-    def tensor(name):
-        spec = index["tensors"][name]
-        return np.fromfile(gained / "golden" / spec["file"], "<f4").reshape(spec["shape"])
-
-    s = index["stream"]
-    noises = [tensor(x["noise"]) for x in s["steps"]]
-    replay = run_stream(OnnxRuntime(gained, threads=1), tensor(s["audio"]), ddim_steps=s["ddim_steps"],
-                        noise=lambda i, sh: noises[i], initial_noise_scale=s["noise_scale"])
-    np.testing.assert_allclose(replay.frames, tensor(s["frames"]), atol=1e-5)
+    np.testing.assert_allclose(*replay_golden_stream(gained), atol=1e-5)
 
 
 def test_the_gain_changes_the_emitted_mouth_and_never_the_history(plain, gained):
@@ -142,14 +133,7 @@ def test_articulate_adds_the_gain_to_an_exported_folder(plain, tmp_path):
         assert m["files"][m["graphs"][g]["file"]] == src["files"][src["graphs"][g]["file"]]
     assert {p.name: p.read_bytes() for p in plain.rglob("*") if p.is_file()} == before
     # The rewritten golden run is the gained loop's: it replays through the new folder.
-    index = json.loads((out / "golden" / "index.json").read_text())
-    spec = lambda n: index["tensors"][n]  # noqa: E731
-    t = lambda n: np.fromfile(out / "golden" / spec(n)["file"], "<f4").reshape(spec(n)["shape"])  # noqa: E731
-    s = index["stream"]
-    noises = [t(x["noise"]) for x in s["steps"]]
-    replay = run_stream(OnnxRuntime(out, threads=1), t(s["audio"]), ddim_steps=s["ddim_steps"],
-                        noise=lambda i, sh: noises[i], initial_noise_scale=s["noise_scale"], n_frames=s["n_frames"])
-    np.testing.assert_allclose(replay.frames, t(s["frames"]), atol=1e-5)
+    np.testing.assert_allclose(*replay_golden_stream(out), atol=1e-5)
     with pytest.raises(SystemExit, match="already has an articulation gain"):
         main(["articulate", str(out), "--articulation", "1.2", "1", "--out", str(tmp_path / "again")])
     with pytest.raises(SystemExit, match="the model folder itself"):

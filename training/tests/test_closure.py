@@ -18,6 +18,7 @@ from facepolicy.contract.stream import run_stream  # noqa: E402
 from facepolicy.evaluate.metrics import mouth_opening, mouth_vertices  # noqa: E402
 from facepolicy.model.config import ModelConfig  # noqa: E402
 from facepolicy.model.face_policy import FacePolicy  # noqa: E402
+from golden_replay import golden  # noqa: E402
 
 SMALL = dict(audio_channels=32, audio_dim=16, state_dim=16, gru_hidden=16, action_proj=16, down_dims=(32, 32),
              n_groups=4, cond_dim=32, step_embed_dim=16, train_timesteps=20, ddim_steps=2)
@@ -34,16 +35,6 @@ def guided(template, tmp_path_factory):
         model.viseme_head.bias[VISEME_ID["PP"]] = 3.0  # ... around 0.6, inside the guidance range
     folder = export_model(model, template, tmp_path_factory.mktemp("models") / "guided", trained=False, closure=RANGE)
     return model, folder
-
-
-def golden(folder):
-    index = json.loads((folder / "golden" / "index.json").read_text())
-
-    def tensor(name):
-        spec = index["tensors"][name]
-        return np.fromfile(folder / "golden" / spec["file"], dtype="<f4").reshape(spec["shape"])
-
-    return index, tensor
 
 
 def test_the_export_carries_the_detector_and_the_pose(guided):

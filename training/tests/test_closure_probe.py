@@ -14,7 +14,7 @@ pytest.importorskip("torch")
 from facepolicy.cli import main  # noqa: E402
 from facepolicy.contract.manifest import SCHEMA_VERSION, read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
-from facepolicy.contract.stream import run_stream  # noqa: E402
+from golden_replay import golden, replay_golden_stream  # noqa: E402
 from test_realvoice_continuous import MODEL, write_corpus  # noqa: E402
 
 
@@ -85,21 +85,11 @@ def test_a_schema_1_manifest_is_upgraded():
 
 def test_the_rewritten_golden_run_replays_guided(probed):
     out = probed[0]
-    index = json.loads((out / "golden" / "index.json").read_text())
-
-    def tensor(name):
-        spec = index["tensors"][name]
-        return np.fromfile(out / "golden" / spec["file"], "<f4").reshape(spec["shape"])
-
-    s = index["stream"]
-    noises = [tensor(x["noise"]) for x in s["steps"]]
-    rt = OnnxRuntime(out, threads=1)
-    guided = run_stream(rt, tensor(s["audio"]), ddim_steps=s["ddim_steps"], noise=lambda i, sh: noises[i],
-                        initial_noise_scale=s["noise_scale"])
-    np.testing.assert_allclose(guided.frames, tensor(s["frames"]), atol=1e-5)
-    assert all("closure" in x for x in s["steps"]) and "closure" in index["cases"]
+    np.testing.assert_allclose(*replay_golden_stream(out), atol=1e-5)
+    index, tensor = golden(out)
+    assert all("closure" in x for x in index["stream"]["steps"]) and "closure" in index["cases"]
     case = index["cases"]["closure"]
-    np.testing.assert_allclose(rt.closure(tensor(case["inputs"]["audio_features"])[0]),
+    np.testing.assert_allclose(OnnxRuntime(out, threads=1).closure(tensor(case["inputs"]["audio_features"])[0]),
                                tensor(case["outputs"]["closure"])[0], atol=1e-5)
     # Every tensor the index lists is a file, and no file is left that it does not list.
     assert {t["file"] for t in index["tensors"].values()} == {p.name for p in (out / "golden").glob("*.bin")}

@@ -44,8 +44,9 @@ def articulate_frames(frames: np.ndarray, template: np.ndarray, weights: np.ndar
     n = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
     beyond = n > dead_zone
     scale = (float(gain) - 1.0) * np.asarray(weights, np.float32).astype(np.float64)[None]
-    k = np.where(beyond, scale * (1.0 - dead_zone / np.where(beyond, n, 1.0)), 0.0)
-    return (x + k[..., None] * d).astype(np.float32)
+    k = np.where(beyond, scale * (1.0 - dead_zone / np.where(beyond, n, 1.0)), 0.0)[..., None]
+    # Where k = 0 the frame is kept as it is: x + 0 d could turn a coordinate of -0.0 into +0.0.
+    return np.where(k != 0, x + k * d, x).astype(np.float32)
 
 
 def mouth_weights(template) -> np.ndarray:
