@@ -13,9 +13,11 @@ from facepolicy.contract.manifest import Contract, ManifestError, read_manifest
 from facepolicy.template import SHIPPED_TEMPLATE
 
 DEFAULT = json.loads((SHIPPED_TEMPLATE / "manifest.json").read_text())
-# Every file the shipped manifest names (its closure detector and pose too, when it has them).
+# Every file the shipped manifest names (its closure detector and pose, and its articulation
+# weights, when it has them).
 FILES = tuple([g["file"] for g in DEFAULT["graphs"].values()] + ["template.glb", "golden/index.json"]
-              + ([DEFAULT["closure"]["pose"]["file"]] if "closure" in DEFAULT else []))
+              + ([DEFAULT["closure"]["pose"]["file"]] if "closure" in DEFAULT else [])
+              + ([DEFAULT["articulation"]["weights"]["file"]] if "articulation" in DEFAULT else []))
 
 
 def sha(data: bytes) -> str:
@@ -29,10 +31,11 @@ def make_model(root: Path, edit=None) -> Path:
     (folder / "golden").mkdir(parents=True)
     m = json.loads(json.dumps(DEFAULT))
     m["files"] = {}
-    pose = DEFAULT.get("closure", {}).get("pose", {}).get("file")
+    # A pose and weights of the right sizes (zeros), so that the graphs are what onnxruntime trips on.
+    sized = {DEFAULT.get("closure", {}).get("pose", {}).get("file"): 16,
+             DEFAULT.get("articulation", {}).get("weights", {}).get("file"): 4}
     for name in FILES:
-        # A pose of the right size (zeros), so that the graphs are what onnxruntime trips on.
-        data = bytes(DEFAULT["vertex_count"] * 16) if name == pose else f"stand-in for {name}\n".encode()
+        data = bytes(DEFAULT["vertex_count"] * sized[name]) if name in sized else f"stand-in for {name}\n".encode()
         (folder / name).write_bytes(data)
         m["files"][name] = sha(data)
     m["template"]["sha256"] = m["files"]["template.glb"]
