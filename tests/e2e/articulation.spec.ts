@@ -10,7 +10,7 @@ import { readArticulationWeights, validateManifest } from '../../src/core/manife
 import { articulateFrames } from '../../src/core/policy';
 import { loadGolden, readBuffer, shippedManifest } from '../unit/golden';
 import { FIXTURES, fixture, readPcm16 } from './helpers';
-import { installChunkPusher } from './chunk-pusher';
+import { installFrameRecorders } from './frame-recorders';
 
 // The articulation gain (docs/model-contract.md section 6b) through the library as pages use it
 // (dist-lib/): the model's gain by default, `articulation-gain` on the element, the setter, a
@@ -53,7 +53,7 @@ test('articulation gain: the model\'s by default, 1 by attribute and by setter, 
   expect(unweighted.length).toBeGreaterThan(V / 2); // the gain acts around the mouth only
   const audio = readPcm16(fixture('speech_22k.wav'));
   const sampled = [1, 2, 3, 8, 9, 30, 31, 60, 61, 90, 120]; // frames returned whole, to check against articulateFrames
-  await page.addInitScript(installChunkPusher);
+  await page.addInitScript(installFrameRecorders);
   await page.goto(`${base}/page/`);
   const result = await page.evaluate(async ({ rate, samples, unweighted, sampled }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
@@ -80,21 +80,7 @@ test('articulation gain: the model\'s by default, 1 by attribute and by setter, 
     let setterError = '';
     try { face.articulationGain = 0; } catch (e: any) { setterError = `${e.code}: ${e.message}`; }
 
-    /** Plays the speech on `target` and keeps a copy of every frame, by index. */
-    const play = async (target: any) => {
-      const frames = new Map<number, Float32Array>();
-      const onFrame = (e: any) => frames.set(e.detail.index, e.detail.vertices.slice());
-      const errors: string[] = [];
-      const onError = (e: any) => errors.push(`${e.detail.code}: ${e.detail.message}`);
-      target.addEventListener('frame', onFrame);
-      target.addEventListener('error', onError);
-      const ended = new Promise<any>((ok) => target.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
-      await target.playBuffer({ sampleRate: rate, samples: Float32Array.from(samples) });
-      const end = await ended;
-      target.removeEventListener('frame', onFrame);
-      target.removeEventListener('error', onError);
-      return { frames, end: end.reason as string, errors };
-    };
+    const play = (target: any) => (window as any).playCollecting(target, samples, rate);
     /** Per common frame index: the largest coordinate difference between two runs, over `vertices` (null: all). */
     const distance = (a: Map<number, Float32Array>, b: Map<number, Float32Array>, vertices: number[] | null) => {
       const out: { index: number; max: number }[] = [];

@@ -7,7 +7,7 @@ import { join, resolve } from 'node:path';
 // @ts-expect-error plain JavaScript module without declarations
 import { serve } from '../../examples/serve.mjs';
 import { FIXTURES, fixture, manifestJson, readPcm16 } from './helpers';
-import { installChunkPusher } from './chunk-pusher';
+import { installFrameRecorders } from './frame-recorders';
 
 // Closure guidance switched on and off through the library as pages use it (dist-lib/), with the
 // shipped guided model: the same speech, the same seed (every file stream starts from seed 1),
@@ -36,7 +36,7 @@ test('closure guidance: on by default, off by attribute and by setter, switched 
   const manifest = manifestJson();
   test.skip(!manifest.closure, 'models/default has no closure guidance');
   const audio = readPcm16(fixture('speech_22k.wav')); // "… Papa made a big map, and Bob ate a bagel …"
-  await page.addInitScript(installChunkPusher);
+  await page.addInitScript(installFrameRecorders);
   await page.goto(`${base}/page/`);
   const result = await page.evaluate(async ({ rate, samples, lip, upper }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
@@ -52,21 +52,7 @@ test('closure guidance: on by default, off by attribute and by setter, switched 
     await el.player.loaded();
     const defaults = { has: face.hasClosureGuidance, on: face.closureGuidance, elementOn: el.closureGuidance, elementPlayerOn: el.player.closureGuidance };
 
-    /** Plays the speech on `target` and keeps a copy of every frame, by index. */
-    const play = async (target: any) => {
-      const frames = new Map<number, Float32Array>();
-      const onFrame = (e: any) => frames.set(e.detail.index, e.detail.vertices.slice());
-      const errors: string[] = [];
-      const onError = (e: any) => errors.push(`${e.detail.code}: ${e.detail.message}`);
-      target.addEventListener('frame', onFrame);
-      target.addEventListener('error', onError);
-      const ended = new Promise<any>((ok) => target.addEventListener('end', (e: any) => ok(e.detail), { once: true }));
-      await target.playBuffer({ sampleRate: rate, samples: Float32Array.from(samples) });
-      const end = await ended;
-      target.removeEventListener('frame', onFrame);
-      target.removeEventListener('error', onError);
-      return { frames, end: end.reason as string, errors };
-    };
+    const play = (target: any) => (window as any).playCollecting(target, samples, rate);
     /** Per common frame index: the largest distance between the two runs over `vertices`. */
     const distance = (a: Map<number, Float32Array>, b: Map<number, Float32Array>, vertices: number[] | null) => {
       const out: { index: number; max: number }[] = [];
