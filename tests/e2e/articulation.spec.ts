@@ -1,16 +1,15 @@
 import { expect, test } from '@playwright/test';
 import { execFileSync } from 'node:child_process';
-import { mkdtempSync, rmSync, writeFileSync } from 'node:fs';
+import { mkdtempSync, rmSync } from 'node:fs';
 import type { Server } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join, resolve } from 'node:path';
-// @ts-expect-error plain JavaScript module without declarations
-import { serve } from '../../examples/serve.mjs';
 import { readArticulationWeights, validateManifest } from '../../src/core/manifest';
 import { articulateFrames } from '../../src/core/policy';
 import { loadGolden, readBuffer, shippedManifest } from '../unit/golden';
-import { FIXTURES, fixture, readPcm16 } from './helpers';
+import { fixture, readPcm16 } from './helpers';
 import { installFrameRecorders } from './frame-recorders';
+import { startLibraryServer } from './live-page';
 
 // The articulation gain (docs/model-contract.md section 6b) through the library as pages use it
 // (dist-lib/): the model's gain by default, `articulation-gain` on the element, the setter, a
@@ -27,15 +26,11 @@ const modelDir = () => join(work, 'articulated');
 
 test.beforeAll(async () => {
   test.setTimeout(300_000);
-  execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: ROOT, stdio: 'inherit' });
   work = mkdtempSync(join(tmpdir(), 'articulation-spec-'));
   execFileSync(resolve(ROOT, '.venv/bin/facepolicy'), ['export', '--init', '--articulation', String(GAIN), String(DEAD_ZONE_MM), '--out', modelDir()], {
     cwd: ROOT, env: { ...process.env, OMP_NUM_THREADS: '1' }, stdio: 'pipe',
   });
-  writeFileSync(join(work, 'index.html'), '<!doctype html><meta charset="utf-8"><title>articulation gain</title>');
-  const s = await serve({ port: 0, isolate: false, mounts: { '/fixtures/': FIXTURES, '/cdn/': resolve(ROOT, 'dist-lib'), '/page/': work, '/gained/': modelDir() } });
-  server = s.server;
-  base = s.url;
+  ({ server, url: base } = await startLibraryServer({ mounts: { '/gained/': modelDir() } }));
 });
 
 test.afterAll(() => {
@@ -54,17 +49,17 @@ test('articulation gain: the model\'s by default, 1 by attribute and by setter, 
   const audio = readPcm16(fixture('speech_22k.wav'));
   const sampled = [1, 2, 3, 8, 9, 30, 31, 60, 61, 90, 120]; // frames returned whole, to check against articulateFrames
   await page.addInitScript(installFrameRecorders);
-  await page.goto(`${base}/page/`);
+  await page.goto(`${base}/blank/`);
   const result = await page.evaluate(async ({ rate, samples, unweighted, sampled }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
     lib.defineFacePolicyElement();
     // One thread on WASM: the same graph calls give the same numbers run after run.
-    const common = { model: '/gained/', textures: 'plain', ddimSteps: 1, assetsBase: '/cdn/', backend: 'wasm', threads: 1 } as const;
+    const common = { model: '/gained/', textures: 'plain', ddimSteps: 1, assetsBase: '/dist-lib/', backend: 'wasm', threads: 1 } as const;
     const box = () => { const d = document.createElement('div'); d.style.width = d.style.height = '160px'; document.body.append(d); return d; };
     const face = lib.createFace(box(), common);
     const element = (gain: string) => {
       const el = document.createElement('face-policy') as any;
-      for (const [k, v] of Object.entries({ model: common.model, textures: 'plain', 'ddim-steps': '1', assets: '/cdn/', backend: 'wasm', threads: '1', 'articulation-gain': gain })) el.setAttribute(k, v);
+      for (const [k, v] of Object.entries({ model: common.model, textures: 'plain', 'ddim-steps': '1', assets: '/dist-lib/', backend: 'wasm', threads: '1', 'articulation-gain': gain })) el.setAttribute(k, v);
       return el;
     };
     const el = element('1');

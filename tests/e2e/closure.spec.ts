@@ -1,35 +1,21 @@
 import { expect, test } from '@playwright/test';
-import { execFileSync } from 'node:child_process';
-import { mkdtempSync, rmSync, writeFileSync } from 'node:fs';
 import type { Server } from 'node:http';
-import { tmpdir } from 'node:os';
-import { join, resolve } from 'node:path';
-// @ts-expect-error plain JavaScript module without declarations
-import { serve } from '../../examples/serve.mjs';
-import { FIXTURES, fixture, manifestJson, readPcm16 } from './helpers';
+import { fixture, manifestJson, readPcm16 } from './helpers';
 import { installFrameRecorders } from './frame-recorders';
+import { startLibraryServer } from './live-page';
 
 // Closure guidance switched on and off through the library as pages use it (dist-lib/), with the
 // shipped guided model: the same speech, the same seed (every file stream starts from seed 1),
 // frames compared by their index, so how fast this machine is does not matter.
 let server: Server | undefined;
 let base = '';
-let blank = '';
 
 test.beforeAll(async () => {
   test.setTimeout(180_000);
-  execFileSync('npm', ['run', '--silent', 'build:lib'], { cwd: resolve(import.meta.dirname, '../..'), stdio: 'inherit' });
-  blank = mkdtempSync(join(tmpdir(), 'closure-spec-'));
-  writeFileSync(join(blank, 'index.html'), '<!doctype html><meta charset="utf-8"><title>closure guidance</title>');
-  const s = await serve({ port: 0, isolate: false, mounts: { '/fixtures/': FIXTURES, '/cdn/': resolve(import.meta.dirname, '../../dist-lib'), '/page/': blank } });
-  server = s.server;
-  base = s.url;
+  ({ server, url: base } = await startLibraryServer());
 });
 
-test.afterAll(() => {
-  server?.close();
-  if (blank) rmSync(blank, { recursive: true, force: true });
-});
+test.afterAll(() => { server?.close(); });
 
 test('closure guidance: on by default, off by attribute and by setter, switched live; off gives the plain frames', async ({ page }) => {
   test.setTimeout(240_000);
@@ -37,16 +23,16 @@ test('closure guidance: on by default, off by attribute and by setter, switched 
   test.skip(!manifest.closure, 'models/default has no closure guidance');
   const audio = readPcm16(fixture('speech_22k.wav')); // "… Papa made a big map, and Bob ate a bagel …"
   await page.addInitScript(installFrameRecorders);
-  await page.goto(`${base}/page/`);
+  await page.goto(`${base}/blank/`);
   const result = await page.evaluate(async ({ rate, samples, lip, upper }) => {
     const lib = await import('/dist-lib/facepolicy.js' as string);
     lib.defineFacePolicyElement();
     // One thread on WASM: the same graph calls give the same numbers run after run.
-    const common = { model: '/models/default/', textures: 'plain', ddimSteps: 1, assetsBase: '/cdn/', backend: 'wasm', threads: 1 } as const;
+    const common = { model: '/models/default/', textures: 'plain', ddimSteps: 1, assetsBase: '/dist-lib/', backend: 'wasm', threads: 1 } as const;
     const box = () => { const d = document.createElement('div'); d.style.width = d.style.height = '160px'; document.body.append(d); return d; };
     const face = lib.createFace(box(), common);
     const el = document.createElement('face-policy') as any;
-    for (const [k, v] of Object.entries({ model: common.model, textures: 'plain', 'ddim-steps': '1', assets: '/cdn/', backend: 'wasm', threads: '1', 'closure-guidance': 'off' })) el.setAttribute(k, v);
+    for (const [k, v] of Object.entries({ model: common.model, textures: 'plain', 'ddim-steps': '1', assets: '/dist-lib/', backend: 'wasm', threads: '1', 'closure-guidance': 'off' })) el.setAttribute(k, v);
     document.body.append(el);
     await face.loaded();
     await el.player.loaded();

@@ -14,8 +14,9 @@ let built: string | undefined;
  * The library as a page uses it (dist-lib/ built here), served by examples/serve.mjs with its
  * strict Content-Security-Policy (or `csp`), on an empty page of its own: the live-audio tests
  * drive one face through the JS API. Not cross-origin isolated (single-threaded WASM: the least CPU).
+ * `mounts` adds folders of the test's own (a model it exported, say) beside the page and the library.
  */
-export async function startLibraryServer(opts: { csp?: string } = {}): Promise<{ server: Server; url: string }> {
+export async function startLibraryServer(opts: { csp?: string; mounts?: Record<string, string> } = {}): Promise<{ server: Server; url: string }> {
   const root = resolve(import.meta.dirname, '../..');
   if (!built) {
     const dir = mkdtempSync(join(tmpdir(), 'facepolicy-live-'));
@@ -35,7 +36,7 @@ export async function startLibraryServer(opts: { csp?: string } = {}): Promise<{
     }
     built = dir;
   }
-  return serve({ port: 0, isolate: false, csp: opts.csp, mounts: { '/fixtures/': FIXTURES, '/blank/': built, '/dist-lib/': join(built, 'lib') } });
+  return serve({ port: 0, isolate: false, csp: opts.csp, mounts: { ...opts.mounts, '/fixtures/': FIXTURES, '/blank/': built, '/dist-lib/': join(built, 'lib') } });
 }
 
 /**
