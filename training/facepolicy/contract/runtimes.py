@@ -12,13 +12,19 @@ from .closure import GRAPH as CLOSURE_GRAPH, ClosureRange
 from .manifest import GRAPHS, Contract, ManifestError, read_manifest
 
 
+def _read_vertex_floats(path: Path, vertex_count: int, columns: int) -> np.ndarray:
+    """A model file of `columns` little-endian float32 per vertex, as (V, columns) float32; a wrong
+    size is refused."""
+    data = path.read_bytes()
+    if len(data) != vertex_count * 4 * columns:
+        raise ManifestError(f"{path}: {len(data)} bytes, expected {vertex_count * 4 * columns} ({vertex_count} vertices "
+                            f"x {columns} float32); re-export the model")
+    return np.frombuffer(data, "<f4").reshape(vertex_count, columns).astype(np.float32)
+
+
 def read_pose(path: Path, vertex_count: int) -> np.ndarray:
     """closure.bin as (V, 4) float32, little-endian; a wrong size or a non-finite value is refused."""
-    data = path.read_bytes()
-    if len(data) != vertex_count * 16:
-        raise ManifestError(f"{path}: {len(data)} bytes, expected {vertex_count * 16} ({vertex_count} vertices x 4 "
-                            "float32); re-export the model")
-    pose = np.frombuffer(data, "<f4").reshape(vertex_count, 4).astype(np.float32)
+    pose = _read_vertex_floats(path, vertex_count, 4)
     if not np.all(np.isfinite(pose)) or pose[:, 3].min() < 0 or pose[:, 3].max() > 1:
         raise ManifestError(f"{path}: non-finite positions or weights outside [0, 1]; re-export the model")
     return pose
@@ -27,11 +33,7 @@ def read_pose(path: Path, vertex_count: int) -> np.ndarray:
 def read_weights(path: Path, vertex_count: int) -> np.ndarray:
     """articulation.bin as (V,) float32, little-endian; a wrong size or a weight that is not a
     number in [0, 1] is refused, naming the vertex."""
-    data = path.read_bytes()
-    if len(data) != vertex_count * 4:
-        raise ManifestError(f"{path}: {len(data)} bytes, expected {vertex_count * 4} ({vertex_count} vertices x 1 "
-                            "float32); re-export the model")
-    w = np.frombuffer(data, "<f4").astype(np.float32)
+    w = _read_vertex_floats(path, vertex_count, 1)[:, 0]
     bad = ~(np.isfinite(w) & (w >= 0) & (w <= 1))
     if bad.any():
         i = int(np.argmax(bad))
