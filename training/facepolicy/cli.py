@@ -15,6 +15,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "export": ("facepolicy.contract.export", "export a checkpoint to an ONNX model folder with manifest and golden vectors"),
     "articulate": ("facepolicy.contract.articulate", "give an exported model an articulation gain: the mouth's large motions scaled up on the emitted frames"),
     "closure-probe": ("facepolicy.training.closure_probe", "give an exported model closure guidance: a probe on its audio features learns where the lips seal (/p b m/)"),
+    "distill-encoder": ("facepolicy.training.distill_encoder", "give an exported model a small convolutional audio encoder trained to give its audio encoder's features"),
+    "quantize": ("facepolicy.contract.quantize", "store an exported model's perception and denoiser weights as int8 (rounded per output channel; computed in float32)"),
     "animate": ("facepolicy.contract.animate", "animate an audio file with an exported model"),
     "realvoice": ("facepolicy.evaluate.real_voice", "check lip sync on real recorded voices (words, or a corpus's held-out speakers per language): closures, opening, rest"),
     "realspeech": ("facepolicy.realspeech.cli", "fetch and convert real recorded speech (Debian packages), align it, build a corpus of it"),

@@ -13,7 +13,8 @@ def golden(folder):
 
     def tensor(name):
         spec = index["tensors"][name]
-        return np.fromfile(folder / "golden" / spec["file"], dtype="<f4").reshape(spec["shape"])
+        dtype = {"float32": "<f4", "int64": "<i8"}[spec["dtype"]]
+        return np.fromfile(folder / "golden" / spec["file"], dtype=dtype).reshape(spec["shape"])
 
     return index, tensor
 

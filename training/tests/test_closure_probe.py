@@ -101,9 +101,27 @@ def test_misuse_is_a_message(probed, tmp_path):
         main(["closure-probe", str(out), "--data", str(corpus), "--out", str(tmp_path / "x"), "--closure-guidance", "0.3", "0.7"])
     with pytest.raises(SystemExit, match="is the model folder itself"):
         main(["closure-probe", str(out), "--data", str(corpus), "--out", str(out), "--closure-guidance", "0.3", "0.7"])
+    with pytest.raises(SystemExit, match="has no closure guidance to fit again"):
+        main(["closure-probe", str(source), "--data", str(corpus), "--out", str(tmp_path / "z"), "--refit",
+              "--closure-guidance", "0.3", "0.7"])
     with pytest.raises(SystemExit, match="from < to|from 0.7, to 0.3"):
         main(["closure-probe", str(source), "--data", str(corpus), "--out", str(tmp_path / "y"), "--closure-guidance", "0.7", "0.3"])
     assert not (tmp_path / "y").exists()
+
+
+def test_refit_replaces_the_detector_and_keeps_the_graphs(probed, tmp_path):
+    """After an audio encoder changes (distill-encoder), the detector is fitted again on the new
+    features: here with another width and range, so that the replacement shows."""
+    out = probed[0]
+    corpus = probed[1]
+    assert main(["closure-probe", str(out), "--data", str(corpus), "--out", str(tmp_path / "refit"), "--refit",
+                 "--windows", "48", "--hidden", "8", "--closure-guidance", "0.4", "0.8"]) == 0
+    old, new = read_manifest(out), read_manifest(tmp_path / "refit")
+    assert new["closure"]["probe"]["hidden"] == 8 and (new["closure"]["from"], new["closure"]["to"]) == (0.4, 0.8)
+    assert new["files"]["closure.onnx"] != old["files"]["closure.onnx"]
+    for g in ("audio_encoder", "perception", "denoiser"):
+        assert new["files"][new["graphs"][g]["file"]] == old["files"][old["graphs"][g]["file"]]
+    np.testing.assert_allclose(*replay_golden_stream(tmp_path / "refit"), atol=1e-5)
 
 
 def test_the_exported_detector_computes_what_was_fitted():

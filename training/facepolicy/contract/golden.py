@@ -103,11 +103,13 @@ def write_golden(model, folder: Path, seed: int, audio: np.ndarray | None, closu
     return {"file": "golden/index.json"}
 
 
-def rerun_golden_stream(folder: Path, runtime) -> None:
+def rerun_golden_stream(folder: Path, runtime, changed_graphs: tuple[str, ...] = ()) -> None:
     """Runs the folder's golden stream again through `runtime` (same audio, same stored noise,
     same K and noise scale) and rewrites its frames and step tensors, with the closure graph's
     case and each step's probabilities when the runtime is guided: for a folder whose loop
-    changed after export (closure-probe, articulate)."""
+    changed after export (closure-probe, articulate). The cases of `changed_graphs` (graphs
+    replaced or rounded after export: distill-encoder, quantize) get the outputs that the new
+    graphs give for the same inputs; with no PyTorch model left, onnxruntime is their reference."""
     gdir = folder / "golden"
     index = json.loads((gdir / "index.json").read_text())
 
@@ -117,6 +119,11 @@ def rerun_golden_stream(folder: Path, runtime) -> None:
 
     g = GoldenWriter(gdir)
     g.index = index
+    for graph in changed_graphs:
+        case = index["cases"][graph]
+        session = runtime.sessions[graph]
+        outputs = session.run(None, {k: tensor(v) for k, v in case["inputs"].items()})
+        case["outputs"] = {o.name: g.add(f"{graph}/{o.name}", y) for o, y in zip(session.get_outputs(), outputs)}
     s = index["stream"]
     noises = [tensor(step["noise"]) for step in s["steps"]]
     result = run_stream(runtime, tensor(s["audio"]), ddim_steps=s["ddim_steps"], noise=lambda i, shape: noises[i],

@@ -82,15 +82,17 @@ def int8_grid(values: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray] | 
     return q.astype(np.int8), scale
 
 
-def store_initializers_as_int8(path: str | Path, min_elements: int = MIN_ELEMENTS) -> int:
-    """Store the float32 initializers of at least `min_elements` values that lie on a per-channel
-    int8 grid (of their first or last axis: the exporter may have transposed a Linear's weight) as
-    int8, dequantised in the graph. Returns how many were converted."""
+def store_initializers_as_int8(path: str | Path, min_elements: int = MIN_ELEMENTS, names: set[str] | None = None) -> int:
+    """Store the float32 initializers of at least `min_elements` values (of `names` only, when
+    given) that lie on a per-channel int8 grid (of their first or last axis: the exporter may have
+    transposed a Linear's weight) as int8, dequantised in the graph. Returns how many were converted."""
     import onnx
     from onnx import helper, numpy_helper
 
     def convert(init):
         if init.data_type != onnx.TensorProto.FLOAT or len(init.dims) < 2 or np.prod(init.dims) < min_elements:
+            return None
+        if names is not None and init.name not in names:
             return None
         values = numpy_helper.to_array(init)
         for axis in dict.fromkeys((values.ndim - 1, 0)):
@@ -101,10 +103,10 @@ def store_initializers_as_int8(path: str | Path, min_elements: int = MIN_ELEMENT
                 # constants at load time, exactly as PyTorch computes them, while it turns a
                 # DequantizeLinear before a MatMul into a kernel that also quantises the
                 # activations (different numbers, and only on some runtimes).
-                names = [init.name + "__q", init.name + "__scale", init.name + "__float"]
-                tensors = [numpy_helper.from_array(q, names[0]), numpy_helper.from_array(scale, names[1])]
-                nodes = [helper.make_node("Cast", [names[0]], [names[2]], to=onnx.TensorProto.FLOAT, name=init.name + "__cast"),
-                         helper.make_node("Mul", [names[2], names[1]], [init.name], name=init.name + "__dequantize")]
+                parts = [init.name + "__q", init.name + "__scale", init.name + "__float"]
+                tensors = [numpy_helper.from_array(q, parts[0]), numpy_helper.from_array(scale, parts[1])]
+                nodes = [helper.make_node("Cast", [parts[0]], [parts[2]], to=onnx.TensorProto.FLOAT, name=init.name + "__cast"),
+                         helper.make_node("Mul", [parts[2], parts[1]], [init.name], name=init.name + "__dequantize")]
                 return tensors, nodes
         return None
 

@@ -1,8 +1,10 @@
 """Changing the loop of a model folder that is already exported, with no checkpoint: a command
 adds its files and manifest fields to a copy of the folder, the golden stream is run again with
 the same audio and noise through the changed loop, the hashes are taken anew and the copy
-replaces the output folder only once a reader accepts it. The three model graphs stay byte for
-byte. Used by `closure-probe` (closure guidance) and `articulate` (articulation gain)."""
+replaces the output folder only once a reader accepts it. Used by `closure-probe` (closure
+guidance) and `articulate` (articulation gain), which leave the model's three graphs byte for
+byte, by `distill-encoder`, which replaces the audio encoder's graph, and by `quantize`, which
+rounds the perception's and the denoiser's weights."""
 from __future__ import annotations
 
 import json
@@ -23,9 +25,11 @@ def at_current_schema(m: dict, contract) -> dict:
     return m
 
 
-def rewrite_model_folder(src: Path, out: Path, change: Callable[[Path], dict], threads: int = 1) -> None:
+def rewrite_model_folder(src: Path, out: Path, change: Callable[[Path], dict], threads: int = 1,
+                         changed_graphs: tuple[str, ...] = ()) -> None:
     """Copies model folder `src`, lets `change(copy)` write its files into the copy and return the
-    new manifest (without `files`), re-runs the golden stream, and puts the copy at `out`."""
+    new manifest (without `files`), re-runs the golden stream (and the cases of the graphs that
+    `change` replaced, `changed_graphs`), and puts the copy at `out`."""
     from .golden import rerun_golden_stream
     from .manifest import folder_hashes, read_manifest
     from .runtimes import OnnxRuntime
@@ -38,7 +42,7 @@ def rewrite_model_folder(src: Path, out: Path, change: Callable[[Path], dict], t
         shutil.copytree(src, tmp)
         manifest = change(tmp)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
-        rerun_golden_stream(tmp, OnnxRuntime(tmp, threads=threads, verify=False))
+        rerun_golden_stream(tmp, OnnxRuntime(tmp, threads=threads, verify=False), changed_graphs)
         manifest["files"] = folder_hashes(tmp)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         read_manifest(tmp)  # every hash and field as a reader checks them

@@ -78,20 +78,21 @@ class DilatedBlock(nn.Module):
 
 class AudioEncoder(nn.Module):
     """Raw 16 kHz samples of one policy step's window -> one feature per horizon frame.
-    Log-mel (100 fps) -> convs (stride 2 to 50 fps, dilations for ~+-150 ms context) ->
+    Log-mel (100 fps) -> convs (stride 2 to 50 fps; the default dilations see ~+-150 ms) ->
     linear interpolation to the frame centres -> linear projection.
 
     window: samples per input; positions: (H,) where each output feature is centred, in samples
     from the window start (contract.windows.feature_positions)."""
 
     def __init__(self, window: int, positions: np.ndarray, out_dim: int, sample_rate: int = 16000,
-                 n_fft: int = 400, hop: int = 160, n_mels: int = 64, channels: int = 128):
+                 n_fft: int = 400, hop: int = 160, n_mels: int = 64, channels: int = 128,
+                 dilations: tuple[int, ...] = (1, 2, 4, 1)):
         super().__init__()
         c = channels
         self.logmel = LogMel(sample_rate, n_fft, hop, n_mels)
         self.conv_in = nn.Conv1d(n_mels, c, 3, padding=1)
         self.down = nn.Conv1d(c, c, 3, stride=2, padding=1)
-        self.blocks = nn.Sequential(*[DilatedBlock(c, d) for d in (1, 2, 4, 1)])
+        self.blocks = nn.Sequential(*[DilatedBlock(c, d) for d in dilations])
         mel_frames = 1 + (window - n_fft) // hop
         n_down = (mel_frames - 1) // 2 + 1
         # Mel frame m is centred at sample m*hop + n_fft/2; after the stride-2 conv, index j sits at m = 2j.
@@ -100,7 +101,9 @@ class AudioEncoder(nn.Module):
         self.proj = nn.Linear(c, out_dim)
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:  # (B, W) -> (B, H, audio_dim)
-        x = self.logmel(audio)
+        return self.from_logmel(self.logmel(audio))
+
+    def from_logmel(self, x: torch.Tensor) -> torch.Tensor:  # (B, n_mels, M) -> (B, H, audio_dim)
         x = F.gelu(self.conv_in(x))
         x = F.gelu(self.down(x))
         x = self.blocks(x)

@@ -75,3 +75,19 @@ class SequencePool:
             c = 0 if cfg.whole_sequence else int(self.rng.integers(0, max(t - 1, 1)))
             examples.append(make_example(cfg, template, seq.audio, seq.vertices, seq.viseme_ids, c))
         return {k: np.stack([e[k] for e in examples]) for k in examples[0]}
+
+
+def step_draws(ds, split: str, n_steps: int, rng: np.random.Generator, silence_pad: float, augment: float,
+               batch: int = 32):
+    """Batches of (sequence, current frame c) for `n_steps` policy steps of `split`, drawn as
+    training draws them (an augmented pool, a few sequences swapped per batch): what a frozen
+    model's graphs see when a probe or a student encoder learns from them."""
+    weights = ds.draw_weights(split) if hasattr(ds, "draw_weights") else None
+    pool = SequencePool(augmented_loader(ds, silence_pad, augment), ds.ids(split), 256, rng, weights)
+    for start in range(0, n_steps, batch):
+        pool.refresh(4)
+        draws = []
+        for _ in range(min(batch, n_steps - start)):
+            seq = pool.items[int(rng.integers(len(pool.items)))]
+            draws.append((seq, int(rng.integers(0, max(len(seq.vertices) - 1, 1)))))
+        yield draws

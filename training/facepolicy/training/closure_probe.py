@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-windows", type=int, default=800)
     p.add_argument("--silence-pad", type=float, default=0.5, help="share of draws padded with silence, as in training")
     p.add_argument("--augment", type=float, default=0.8, help="share of draws microphone-augmented, as in training")
+    p.add_argument("--refit", action="store_true",
+                   help="the model has closure guidance already: fit its detector again on its own features "
+                        "(after its audio encoder changed, e.g. by distill-encoder) and replace it")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
 
@@ -45,20 +48,14 @@ def draw_rows(runtime, ds, split: str, n_windows: int, rng, silence_pad: float, 
               batch: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """(features (N, H, A), sealed (N, H) 0/1) of `n_windows` policy-step windows drawn as training
     draws them; row h is labelled with the viseme of the frame its action produces (x^{n0+h+1})."""
-    from .batches import SequencePool, augmented_loader
+    from .batches import step_draws
 
     c = runtime.contract
-    ids = ds.ids(split)
-    weights = ds.draw_weights(split) if hasattr(ds, "draw_weights") else None
-    pool = SequencePool(augmented_loader(ds, silence_pad, augment), ids, 256, rng, weights)
     session = runtime.sessions["audio_encoder"]
     feats, labels = [], []
-    for start in range(0, n_windows, batch):
-        pool.refresh(4)
+    for draws in step_draws(ds, split, n_windows, rng, silence_pad, augment, batch):
         windows, rows = [], []
-        for _ in range(min(batch, n_windows - start)):
-            seq = pool.items[int(rng.integers(len(pool.items)))]
-            cf = int(rng.integers(0, max(len(seq.vertices) - 1, 1)))
+        for seq, cf in draws:
             frames = first_horizon_frame(c, cf) + np.arange(c.horizon) + 1
             vis = seq.viseme_ids
             if vis is None:
@@ -181,8 +178,10 @@ def run(args) -> int:
     if src.resolve() == out.resolve():
         raise SystemExit(f"closure-probe: --out {out} is the model folder itself; write the guided model elsewhere")
     runtime = OnnxRuntime(src, threads=args.threads)
-    if runtime.contract.closure is not None:
-        raise SystemExit(f"closure-probe: {src} already has closure guidance")
+    if runtime.contract.closure is not None and not args.refit:
+        raise SystemExit(f"closure-probe: {src} already has closure guidance (--refit fits its detector again)")
+    if runtime.contract.closure is None and args.refit:
+        raise SystemExit(f"closure-probe: --refit: {src} has no closure guidance to fit again; leave --refit out")
     ds = open_mixture(args.data, args.data_mix) if args.data_mix else open_dataset(args.data)
     if ds.template.shape != runtime.template.shape or not np.allclose(ds.template, runtime.template, atol=1e-6):
         raise SystemExit(f"closure-probe: {args.data} animates another head than {src}'s template")
