@@ -13,7 +13,7 @@ from facepolicy.cli import main  # noqa: E402
 from facepolicy.contract.manifest import read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
 from golden_replay import golden, replay_golden_stream  # noqa: E402
-from test_closure_probe import unguided_model  # noqa: E402
+from test_closure_probe import probed, unguided_model  # noqa: E402,F401 - probed: a guided model fixture
 from test_realvoice_continuous import MODEL, write_corpus  # noqa: E402
 
 STEPS = 400
@@ -95,3 +95,27 @@ def test_misuse_is_a_message(distilled, tmp_path):
         distill(source, corpus, tmp_path / "y", root / "work", "--lr", "0.01")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     assert json.loads((root / "student" / "manifest.json").read_text())["files"]
+
+
+def test_closure_weight_weighs_the_rows_the_detector_hears(probed, tmp_path):
+    """On a guided model, rows where its detector fires on the teacher's features (or beside
+    them) weigh more; the student is trained and its folder keeps the detector."""
+    from facepolicy.training.distill_encoder import closure_probabilities, row_weights
+
+    guided, corpus = probed[0], probed[1]
+    rt = OnnxRuntime(guided, threads=1)
+    feats = np.random.default_rng(0).standard_normal((3, rt.contract.horizon, 16)).astype(np.float32)
+    p = closure_probabilities(rt, feats)
+    np.testing.assert_allclose(p[1], rt.closure(feats[1]), atol=1e-6)
+    w = row_weights(rt, feats, 4.0)
+    neighbours = np.maximum.reduce([p, np.pad(p, ((0, 0), (1, 0)))[:, :-1], np.pad(p, ((0, 0), (0, 1)))[:, 1:]])
+    np.testing.assert_allclose(w, 1 + 4 * neighbours, atol=1e-6)
+    assert distill(guided, corpus, tmp_path / "student", tmp_path / "work", "--closure-weight", "4") == 0
+    m = read_manifest(tmp_path / "student")
+    assert m["training"]["audio_encoder_distillation"]["closure_weight"] == 4 and "closure" in m
+
+
+def test_closure_weight_needs_a_detector(distilled, tmp_path):
+    root, corpus, source, _ = distilled
+    with pytest.raises(SystemExit, match="no closure detector to weigh rows by"):
+        distill(source, corpus, tmp_path / "x", tmp_path / "w", "--closure-weight", "2")

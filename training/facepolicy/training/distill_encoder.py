@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--channels", type=int, default=128, help="width of the student's convolutions")
     p.add_argument("--dilations", default="1,2,4,8,16,1", help="the student's residual blocks, one dilation each (50 fps)")
+    p.add_argument("--closure-weight", type=float, default=0.0,
+                   help="for a model with closure guidance: rows where its detector hears /p b m/ in the teacher's "
+                        "features (or beside them) weigh 1 + this in the loss, so that the detector still hears them")
     p.add_argument("--silence-pad", type=float, default=0.5, help="share of draws padded with silence, as in training")
     p.add_argument("--augment", type=float, default=0.8, help="share of draws microphone-augmented, as in training")
     p.add_argument("--seed", type=int, default=0)
@@ -109,21 +112,46 @@ def cached_pairs(args, runtime, student, ds, settings: dict, work: Path) -> dict
     return pairs
 
 
-def unexplained_share(student, mel: np.ndarray, target: np.ndarray, scale: np.ndarray, batch: int = 256) -> float:
+def unexplained_share(student, mel: np.ndarray, target: np.ndarray, scale: np.ndarray) -> float:
     """Mean squared error of the student over the teacher's per-channel variance (0 = identical)."""
+    return float(np.mean(((student_features(student, mel) - target) / scale) ** 2))
+
+
+def closure_probabilities(runtime, features: np.ndarray, batch: int = 512) -> np.ndarray:
+    """(N, H) the model's closure detector on features (N, H, A)."""
+    session = runtime.sessions["closure"]
+    return np.concatenate([session.run(None, {"audio_features": features[i:i + batch]})[0]
+                           for i in range(0, len(features), batch)])
+
+
+def row_weights(runtime, target: np.ndarray, closure_weight: float) -> np.ndarray:
+    """(N, H): 1 + closure_weight x the detector's probability on the teacher's features, taken
+    as the largest over each row and its neighbours (the detector reads them too)."""
+    p = closure_probabilities(runtime, target)
+    padded = np.pad(p, ((0, 0), (1, 1)))
+    near = np.maximum(np.maximum(padded[:, :-2], padded[:, 2:]), p)
+    return (1.0 + closure_weight * near).astype(np.float32)
+
+
+def student_features(student, mel: np.ndarray, batch: int = 256) -> np.ndarray:
     import torch
 
-    err = 0.0
     with torch.no_grad():
-        for i in range(0, len(mel), batch):
-            y = student.from_logmel(torch.from_numpy(mel[i:i + batch]))
-            err += float((((y - torch.from_numpy(target[i:i + batch])) / torch.from_numpy(scale)) ** 2).sum())
-    return err / target.size
+        return np.concatenate([student.from_logmel(torch.from_numpy(mel[i:i + batch])).numpy()
+                               for i in range(0, len(mel), batch)])
 
 
-def train_student(student, pairs: dict, args, settings: dict, work: Path) -> dict:
-    """Adam on the teacher-normalised squared error, cosine over the time budget; resumes from
-    `work`/student.pt when its settings match."""
+def closure_agreement(runtime, student, mel: np.ndarray, target: np.ndarray) -> float:
+    """Rows where the detector fires (p > 0.5) on the teacher's or the student's features: the
+    share on which it fires on both (1 = the student changes nothing the detector decides)."""
+    teacher = closure_probabilities(runtime, target) > 0.5
+    pupil = closure_probabilities(runtime, student_features(student, mel)) > 0.5
+    return float((teacher & pupil).sum() / max((teacher | pupil).sum(), 1))
+
+
+def train_student(student, pairs: dict, args, settings: dict, work: Path, runtime) -> dict:
+    """Adam on the teacher-normalised squared error (rows weighted by --closure-weight), cosine
+    over the budget; resumes from `work`/student.pt when its settings match."""
     import torch
 
     from .train import lr_at
@@ -149,6 +177,7 @@ def train_student(student, pairs: dict, args, settings: dict, work: Path) -> dic
 
     mel, target = torch.from_numpy(pairs["mel"]), torch.from_numpy(pairs["target"])
     w = torch.from_numpy(1.0 / scale)
+    rows = torch.from_numpy(row_weights(runtime, pairs["target"], args.closure_weight)) if args.closure_weight else None
     rng = np.random.default_rng(args.seed + 2 + step)  # a resumed run draws new batches, not the same ones again
     budget_s, last_save = args.minutes * 60, time.time()
 
@@ -161,7 +190,8 @@ def train_student(student, pairs: dict, args, settings: dict, work: Path) -> dic
         for g in opt.param_groups:
             g["lr"] = lr_at(step, progress(), args.lr, args.lr * 0.01, min(100, args.steps // 10 or 100))
         idx = torch.from_numpy(rng.integers(0, len(mel), args.batch))
-        loss = (((student.from_logmel(mel[idx]) - target[idx]) * w) ** 2).mean()
+        err = (((student.from_logmel(mel[idx]) - target[idx]) * w) ** 2).mean(dim=2)  # (B, H)
+        loss = err.mean() if rows is None else (err * rows[idx]).sum() / rows[idx].sum()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -181,6 +211,8 @@ def train_student(student, pairs: dict, args, settings: dict, work: Path) -> dic
               "train_unexplained": unexplained_share(student, pairs["mel"][:2000], pairs["target"][:2000], scale)}
     if "val_mel" in pairs:
         report["val_unexplained"] = unexplained_share(student, pairs["val_mel"], pairs["val_target"], scale)
+        if runtime.contract.closure is not None:
+            report["val_closure_agreement"] = closure_agreement(runtime, student, pairs["val_mel"], pairs["val_target"])
     return report
 
 
@@ -224,6 +256,11 @@ def run(args) -> int:
         raise SystemExit(f"distill-encoder: --out {out} is the model folder itself; write the new model elsewhere")
     dilations = parse_dilations(args.dilations)
     runtime = OnnxRuntime(src, threads=args.threads)
+    if args.closure_weight and runtime.contract.closure is None:
+        raise SystemExit(f"distill-encoder: --closure-weight: {src} has no closure detector to weigh rows by; "
+                         "leave it at 0 or give the model closure guidance first (closure-probe)")
+    if args.closure_weight < 0:
+        raise SystemExit(f"distill-encoder: --closure-weight {args.closure_weight:g}: give 0 or more")
     ds = open_mixture(args.data, args.data_mix) if args.data_mix else open_dataset(args.data)
     if ds.template.shape != runtime.template.shape or not np.allclose(ds.template, runtime.template, atol=1e-6):
         raise SystemExit(f"distill-encoder: {args.data} animates another head than {src}'s template")
@@ -232,11 +269,12 @@ def run(args) -> int:
     draws = {"teacher": teacher, "data": args.data, "data_mix": args.data_mix, "windows": args.windows,
              "val_windows": args.val_windows, "silence_pad": args.silence_pad, "augment": args.augment, "seed": args.seed}
     settings = {**draws, "minutes": None if args.steps else args.minutes, "steps": args.steps or None,
-                "batch": args.batch, "lr": args.lr, "channels": args.channels, "dilations": list(dilations)}
+                "batch": args.batch, "lr": args.lr, "channels": args.channels, "dilations": list(dilations),
+                "closure_weight": args.closure_weight}
     student = make_student(runtime, args.channels, dilations, args.seed)
     t0 = time.time()
     pairs = cached_pairs(args, runtime, student, ds, draws, work)
-    report = train_student(student, pairs, args, settings, work)
+    report = train_student(student, pairs, args, settings, work, runtime)
     info = {**settings, "teacher": f"{src.name}/{GRAPH_FILE} (sha256 {teacher})",
             "parameters": sum(p.numel() for p in student.parameters()), **report,
             "seconds": round(time.time() - t0, 1)}
