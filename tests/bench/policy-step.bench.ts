@@ -1,5 +1,5 @@
 import { existsSync, readdirSync, readFileSync } from 'node:fs';
-import { resolve } from 'node:path';
+import { basename, resolve } from 'node:path';
 import { test, type BrowserContext, type Page } from '@playwright/test';
 import { chromiumArgs } from '../../playwright.config';
 import { fixture, readPcm16, waitReady } from '../e2e/helpers';
@@ -99,7 +99,8 @@ test('graph calls per model, onnxruntime-web WASM in Node, 1 thread', async () =
     const k = x.m.scheduler.ddim_steps;
     const fresh = Math.round((x.m.windows.n_act * x.m.sample_rate) / x.m.fps);
     return {
-      model: x.m.name, encoder: String((x.m as { config?: { audio_encoder?: string } }).config?.audio_encoder ?? '?'), window: x.m.windows.audio_window, fresh, k, st,
+      // Folders compared with the served model may share its manifest name: the folder tells them apart.
+      model: x.dir === MODEL_DIR ? x.m.name : `${x.m.name} (${basename(x.dir)})`, encoder: String((x.m as { config?: { audio_encoder?: string } }).config?.audio_encoder ?? '?'), window: x.m.windows.audio_window, fresh, k, st,
       closure: x.closureMs.length ? stats(x.closureMs) : null,
       graphsPerStep: st.audio_encoder.p50 + st.perception.p50 + k * st.denoiser.p50 + (x.closureMs.length ? stats(x.closureMs).p50 : 0),
     };
