@@ -25,6 +25,17 @@ def at_current_schema(m: dict, contract) -> dict:
     return m
 
 
+def credit_corpora(folder: Path, learned: str, data: str, data_mix: str | None) -> None:
+    """Appends to the folder's NOTICE, once each, the NOTICE of every corpus a graph learned
+    from (`data` and the corpora of `data_mix`, as "path=share,..."): their credits travel with
+    it. `learned` opens each credit, e.g. "closure.onnx was fitted on"."""
+    corpora = [data] + [part.rpartition("=")[0] for part in (data_mix or "").split(",") if part]
+    for notice in (Path(c) / "NOTICE" for c in corpora):
+        if notice.is_file() and notice.read_text().strip() not in (folder / "NOTICE").read_text():
+            with open(folder / "NOTICE", "a") as f:
+                f.write(f"\n{learned} {notice.parent.name}:\n\n{notice.read_text()}")
+
+
 def rewrite_model_folder(src: Path, out: Path, change: Callable[[Path], dict], threads: int = 1,
                          changed_graphs: tuple[str, ...] = ()) -> None:
     """Copies model folder `src`, lets `change(copy)` write its files into the copy and return the

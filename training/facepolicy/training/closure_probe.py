@@ -159,7 +159,7 @@ def export_probe_graph(probe: Probe, horizon: int, path: Path) -> None:
 
 
 def run(args) -> int:
-    from ..contract.retrofit import at_current_schema, rewrite_model_folder
+    from ..contract.retrofit import at_current_schema, credit_corpora, rewrite_model_folder
     from ..contract.runtimes import OnnxRuntime
     from ..cores import passive_omp_wait
     from ..datasets import open_dataset
@@ -206,11 +206,7 @@ def run(args) -> int:
     def change(tmp: Path) -> dict:
         export_probe_graph(probe, runtime.contract.horizon, tmp / f"{GRAPH}.onnx")
         write_pose(tmp / POSE_FILE, sealed_lips_pose(load_template(src / runtime.manifest["template"]["file"])))
-        notices = [Path(part) / "NOTICE" for part in [args.data] + [s.rpartition("=")[0] for s in (args.data_mix or "").split(",") if s]]
-        with open(tmp / "NOTICE", "a") as f:  # the probe learned from these corpora: their credits travel with it
-            for notice in notices:
-                if notice.is_file() and notice.read_text().strip() not in (tmp / "NOTICE").read_text():
-                    f.write(f"\n{GRAPH}.onnx (the closure probe) was fitted on {notice.parent.name}:\n\n{notice.read_text()}")
+        credit_corpora(tmp, f"{GRAPH}.onnx (the closure probe) was fitted on", args.data, args.data_mix)
         m = at_current_schema(runtime.manifest, runtime.contract)
         m["graphs"][GRAPH] = closure_graph_spec(m["graphs"]["audio_encoder"]["outputs"][0], runtime.contract.horizon)
         m["closure"] = {**manifest_block(r, runtime.contract.vertex_count, PROBE_METHOD), "probe": info}

@@ -4,7 +4,7 @@ that training draws, and the folder is written again with it as audio_encoder.on
 perception, the denoiser and the closure detector stay byte for byte and read the student's
 features as they read the teacher's; the contract does not change (same window in, same features
 out). The point is the cost of a step: Whisper re-encodes the whole window at every step, the
-student is a few convolutions over a log-mel (docs/bench.md).
+student is a few convolutions over a log-mel (docs/encoders.md, "A student of Whisper").
 
 Long runs resume: the drawn windows (as log-mels) and the teacher's features are cached in
 `--work`, and the student is checkpointed there every few minutes; run the same command again."""
@@ -241,7 +241,7 @@ def export_student(student, contract, path: Path) -> float:
 
 
 def run(args) -> int:
-    from ..contract.retrofit import at_current_schema, rewrite_model_folder
+    from ..contract.retrofit import at_current_schema, credit_corpora, rewrite_model_folder
     from ..contract.runtimes import OnnxRuntime
     from ..cores import passive_omp_wait
     from ..datasets import open_dataset
@@ -284,13 +284,11 @@ def run(args) -> int:
         diff = export_student(student, runtime.contract, tmp / GRAPH_FILE)
         if diff > 1e-4:
             raise SystemExit(f"distill-encoder: the exported {GRAPH_FILE} differs from the student by {diff:.2g}")
-        corpora = [args.data] + [s.rpartition("=")[0] for s in (args.data_mix or "").split(",") if s]
+        corpora = ", ".join([args.data] + [part.rpartition("=")[0] for part in (args.data_mix or "").split(",") if part])
         with open(tmp / "NOTICE", "a") as f:  # the student holds none of the teacher's weights, but learned its outputs
             f.write(f"\n{GRAPH_FILE} is a small convolutional encoder trained to reproduce the features of the "
-                    f"model's previous audio encoder (credited above), on windows of {', '.join(corpora)}.\n")
-            for notice in (Path(c) / "NOTICE" for c in corpora):
-                if notice.is_file() and notice.read_text().strip() not in (tmp / "NOTICE").read_text():
-                    f.write(f"\n{GRAPH_FILE} was trained on {notice.parent.name}:\n\n{notice.read_text()}")
+                    f"model's previous audio encoder (credited above), on windows of {corpora}.\n")
+        credit_corpora(tmp, f"{GRAPH_FILE} was trained on", args.data, args.data_mix)
         m = at_current_schema(runtime.manifest, runtime.contract)
         m["config"] = {**m["config"], "audio_encoder": "scratch", "audio_channels": args.channels,
                        "audio_dilations": list(dilations)}
