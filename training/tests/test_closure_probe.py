@@ -39,14 +39,25 @@ def unguided_model(folder: Path) -> Path:
     return export_model(model, template, folder, trained=False)
 
 
-@pytest.fixture(scope="module")
-def probed(tmp_path_factory):
+def folder_bytes(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def retrofit_source(tmp_path_factory, name: str) -> tuple[Path, Path, dict]:
+    """(root, source, its bytes): a folder for a retrofit test with a small unguided model in
+    it, on the shipped head, and what the source holds before the command runs (which must not
+    change it)."""
     if not (MODEL / "template.glb").is_file():
         pytest.skip("models/default has no template")
-    root = tmp_path_factory.mktemp("probe")
-    corpus = write_corpus(root / "corpus-mini")
+    root = tmp_path_factory.mktemp(name)
     source = unguided_model(root / "plain")
-    before = {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()}
+    return root, source, folder_bytes(source)
+
+
+@pytest.fixture(scope="module")
+def probed(tmp_path_factory):
+    root, source, before = retrofit_source(tmp_path_factory, "probe")
+    corpus = write_corpus(root / "corpus-mini")
     assert main(["closure-probe", str(source), "--data", str(corpus), "--out", str(root / "guided"), "--windows", "48",
                  "--closure-guidance", "0.3", "0.7"]) == 0
     return root / "guided", corpus, before, source
@@ -61,7 +72,7 @@ def test_the_model_gains_guidance_and_keeps_its_graphs(probed):
         assert m["files"][m["graphs"][g]["file"]] == src["files"][src["graphs"][g]["file"]]
     assert {"closure.onnx", "closure.bin"} <= set(m["files"])
     # The source folder is not touched.
-    assert {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()} == before
+    assert folder_bytes(source) == before
 
 
 def test_a_schema_1_manifest_is_upgraded():

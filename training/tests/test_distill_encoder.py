@@ -13,8 +13,8 @@ from facepolicy.cli import main  # noqa: E402
 from facepolicy.contract.manifest import read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
 from golden_replay import golden, replay_golden_stream  # noqa: E402
-from test_closure_probe import probed, unguided_model  # noqa: E402,F401 - probed: a guided model fixture
-from test_realvoice_continuous import MODEL, write_corpus  # noqa: E402
+from test_closure_probe import folder_bytes, probed, retrofit_source  # noqa: E402,F401 - probed: a guided model fixture
+from test_realvoice_continuous import write_corpus  # noqa: E402
 
 STEPS = 400
 
@@ -27,12 +27,8 @@ def distill(source, corpus, out, work, *extra):
 
 @pytest.fixture(scope="module")
 def distilled(tmp_path_factory):
-    if not (MODEL / "template.glb").is_file():
-        pytest.skip("models/default has no template")
-    root = tmp_path_factory.mktemp("distill")
+    root, source, before = retrofit_source(tmp_path_factory, "distill")
     corpus = write_corpus(root / "corpus-mini")
-    source = unguided_model(root / "plain")
-    before = {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()}
     assert distill(source, corpus, root / "student", root / "work") == 0
     return root, corpus, source, before
 
@@ -47,7 +43,7 @@ def test_only_the_audio_encoder_is_replaced(distilled):
     info = m["training"]["audio_encoder_distillation"]
     assert info["steps"] == STEPS and info["dilations"] == [1, 2] and info["teacher"].endswith(src["files"]["audio_encoder.onnx"] + ")")
     assert "trained to reproduce the features" in (root / "student" / "NOTICE").read_text()
-    assert {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()} == before
+    assert folder_bytes(source) == before
 
 
 def test_the_student_learned_the_teachers_features(distilled):

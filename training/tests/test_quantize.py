@@ -11,17 +11,12 @@ from facepolicy.cli import main  # noqa: E402
 from facepolicy.contract.manifest import read_manifest  # noqa: E402
 from facepolicy.contract.runtimes import OnnxRuntime  # noqa: E402
 from golden_replay import golden, replay_golden_stream  # noqa: E402
-from test_closure_probe import unguided_model  # noqa: E402
-from test_realvoice_continuous import MODEL  # noqa: E402
+from test_closure_probe import folder_bytes, retrofit_source  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def quantized(tmp_path_factory):
-    if not (MODEL / "template.glb").is_file():
-        pytest.skip("models/default has no template")
-    root = tmp_path_factory.mktemp("quantize")
-    source = unguided_model(root / "plain")
-    before = {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()}
+    root, source, before = retrofit_source(tmp_path_factory, "quantize")
     assert main(["quantize", str(source), "--out", str(root / "int8")]) == 0
     return root / "int8", source, before
 
@@ -41,7 +36,7 @@ def test_the_two_graphs_shrink_and_nothing_else_changes(quantized):
         file = m["graphs"][g]["file"]
         assert len(int8_initializers(out / file)) == m["training"]["int8_weights"][g] > 0
         assert (out / file).stat().st_size < 0.7 * (source / file).stat().st_size
-    assert {p.name: p.read_bytes() for p in source.rglob("*") if p.is_file()} == before
+    assert folder_bytes(source) == before
 
 
 def test_the_graphs_compute_nearly_what_they_did(quantized):
