@@ -25,12 +25,16 @@ def at_current_schema(m: dict, contract) -> dict:
     return m
 
 
+def corpora_of(data: str, data_mix: str | None) -> list[str]:
+    """`data` and the corpora of `data_mix` ("path=share,...")."""
+    return [data] + [part.rpartition("=")[0] for part in (data_mix or "").split(",") if part]
+
+
 def credit_corpora(folder: Path, learned: str, data: str, data_mix: str | None) -> None:
     """Appends to the folder's NOTICE, once each, the NOTICE of every corpus a graph learned
     from (`data` and the corpora of `data_mix`, as "path=share,..."): their credits travel with
     it. `learned` opens each credit, e.g. "closure.onnx was fitted on"."""
-    corpora = [data] + [part.rpartition("=")[0] for part in (data_mix or "").split(",") if part]
-    for notice in (Path(c) / "NOTICE" for c in corpora):
+    for notice in (Path(c) / "NOTICE" for c in corpora_of(data, data_mix)):
         if notice.is_file() and notice.read_text().strip() not in (folder / "NOTICE").read_text():
             with open(folder / "NOTICE", "a") as f:
                 f.write(f"\n{learned} {notice.parent.name}:\n\n{notice.read_text()}")

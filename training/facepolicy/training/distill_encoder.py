@@ -241,7 +241,7 @@ def export_student(student, contract, path: Path) -> float:
 
 
 def run(args) -> int:
-    from ..contract.retrofit import at_current_schema, credit_corpora, rewrite_model_folder
+    from ..contract.retrofit import at_current_schema, corpora_of, credit_corpora, rewrite_model_folder
     from ..contract.runtimes import OnnxRuntime
     from ..cores import passive_omp_wait
     from ..datasets import open_dataset
@@ -284,7 +284,7 @@ def run(args) -> int:
         diff = export_student(student, runtime.contract, tmp / GRAPH_FILE)
         if diff > 1e-4:
             raise SystemExit(f"distill-encoder: the exported {GRAPH_FILE} differs from the student by {diff:.2g}")
-        corpora = ", ".join([args.data] + [part.rpartition("=")[0] for part in (args.data_mix or "").split(",") if part])
+        corpora = ", ".join(corpora_of(args.data, args.data_mix))
         with open(tmp / "NOTICE", "a") as f:  # the student holds none of the teacher's weights, but learned its outputs
             f.write(f"\n{GRAPH_FILE} is a small convolutional encoder trained to reproduce the features of the "
                     f"model's previous audio encoder (credited above), on windows of {corpora}.\n")
